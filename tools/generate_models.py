@@ -416,7 +416,7 @@ def object_sdf(spec) -> str:
         pose = f"{_fmt(p.xyz)} 0 0 {p.yaw:.6g}"
         res = 0.01 if p.shape != "box" else None
         body += (f'  <collision name="collision_{k}"><pose>{pose}</pose><geometry>'
-                 f"{_sdf_geometry(p.shape, p.size)}</geometry>{_hydro(1e7, 1.0, resolution=res)}"
+                 f"{_sdf_geometry(p.shape, p.size)}</geometry>{_hydro(1e7, 1.0, compliant=False, resolution=res)}"
                  f"</collision>\n")
     body += "</link>\n"
     return _sdf(spec.model_name, body)

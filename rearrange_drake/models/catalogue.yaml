@@ -20,6 +20,9 @@ fork:
   symmetry: none
   has_handle: true
   grasp: {xy: [-0.045, 0.0], height: 0.006, width: 0.020}
+  collision_shapes:
+    - {shape: box, size: [0.100, 0.020, 0.012], xyz: [-0.045, 0.0, 0.006]}
+    - {shape: box, size: [0.090, 0.024, 0.005], xyz: [0.050, 0.0, 0.0025]}
   parts:
     - {role: handle, shape: box, size: [0.100, 0.020, 0.012], xyz: [-0.045, 0.0, 0.006], rgba: [0.30, 0.16, 0.08, 1]}
     - {role: body, shape: box, size: [0.030, 0.012, 0.006], xyz: [0.020, 0.0, 0.003], rgba: [0.78, 0.78, 0.82, 1]}
@@ -53,6 +56,9 @@ scissors:
   symmetry: none
   has_handle: true
   grasp: {xy: [-0.055, 0.0], height: 0.006, width: 0.050}
+  collision_shapes:
+    - {shape: box, size: [0.060, 0.050, 0.010], xyz: [-0.055, 0.0, 0.005]}
+    - {shape: box, size: [0.110, 0.016, 0.006], xyz: [0.030, 0.0, 0.003]}
   parts:
     - {role: handle, shape: box, size: [0.060, 0.022, 0.010], xyz: [-0.055, 0.014, 0.005], rgba: [0.95, 0.45, 0.05, 1]}
     - {role: handle, shape: box, size: [0.060, 0.022, 0.010], xyz: [-0.055, -0.014, 0.005], rgba: [0.95, 0.45, 0.05, 1]}

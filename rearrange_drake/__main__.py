@@ -1,0 +1,5 @@
+import sys
+
+from rearrange_drake.cli import main
+
+sys.exit(main())

@@ -1,0 +1,50 @@
+"""bench station: simulated seconds per wall second of the two-arm scenario.
+
+The camera renders only on request (one capture at the start of each repeat, as perception
+would ask for), there is no Meshcat, and the arms hold home under gravity.
+"""
+
+import statistics
+import time
+from pathlib import Path
+
+from rearrange_drake.bench import result, target
+
+DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "mixed_two_arms.yaml"
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--scenario", default=str(DEFAULT_SCENARIO),
+                        help="scenario to simulate (default: the mixed two-arm table)")
+    parser.add_argument("--duration", type=float, default=2.0, help="simulated s per repeat")
+    parser.add_argument("--repeats", type=int, default=3)
+
+
+def run(args) -> dict:
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+
+    from rearrange_drake.scenario import load_scenario
+    from rearrange_drake.station import hold_home, make_station
+
+    scenario = load_scenario(args.scenario, [f"simulation.duration={args.duration}"])
+    cases = []
+    for k in range(args.repeats):
+        station = make_station(scenario)
+        builder = DiagramBuilder()
+        builder.AddSystem(station.diagram)
+        hold_home(builder, station)
+        simulator = Simulator(builder.Build())
+        context = simulator.get_mutable_context()
+        start = time.perf_counter()
+        station.diagram.GetOutputPort("camera.color_image").Eval(
+            station.diagram.GetMyContextFromRoot(context))
+        simulator.Initialize()
+        simulator.AdvanceTo(args.duration)
+        wall = time.perf_counter() - start
+        cases.append({"repeat": k, "sim_s": args.duration, "wall_s": round(wall, 4),
+                      "realtime_factor": round(args.duration / wall, 4)})
+    rtf = statistics.median(c["realtime_factor"] for c in cases)
+    metrics = {"realtime_factor": rtf,
+               "objects": len(scenario.objects), "arms": len(scenario.robots)}
+    return result("station", metrics, {"realtime_factor": target(rtf, ">=", 1.0)}, cases)

@@ -1,0 +1,60 @@
+"""The arms the station can carry: models, joints, home postures, PD gains and rough reach.
+
+Pure data (no Drake): the scenario validates against it and the station builds from it.
+"""
+
+import dataclasses as dc
+import math
+
+
+@dc.dataclass(frozen=True)
+class ArmKind:
+    kind: str
+    url: str
+    base_frame: str  # welded to the world at the scenario's base pose
+    tool_frame: str  # the flange the gripper is mounted on
+    joints: tuple[str, ...]
+    home: tuple[float, ...]
+    kp: tuple[float, ...]
+    kd: tuple[float, ...]
+    # Gripper mount on the tool frame: rotation as roll-pitch-yaw (rad), the gripper's z axis
+    # (its approach direction) along the tool's outward axis.
+    gripper_rpy: tuple[float, float, float]
+    # Where the shoulder sits in the base frame, and the horizontal distance band from it in
+    # which a top-down grasp at table height is comfortably reachable. A cheap filter for
+    # placing objects; the planner checks real reachability with IK.
+    shoulder_xyz: tuple[float, float, float]
+    reach: tuple[float, float]
+
+
+UR3 = ArmKind(
+    kind="ur3",
+    url="package://rearrange_drake/ur3/ur3.urdf",
+    base_frame="base_link",
+    tool_frame="tool0",
+    joints=("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint",
+            "wrist_2_joint", "wrist_3_joint"),
+    home=(0.0, -1.9, 1.9, -1.57, -1.57, 0.0),
+    kp=(2000.0, 2000.0, 1000.0, 300.0, 300.0, 100.0),
+    kd=(60.0, 60.0, 30.0, 8.0, 8.0, 4.0),
+    gripper_rpy=(0.0, 0.0, 0.0),
+    shoulder_xyz=(0.0, 0.0, 0.1519),
+    reach=(0.15, 0.42),
+)
+
+TIAGO = ArmKind(
+    kind="tiago",
+    url="package://rearrange_drake/tiago/tiago_arm.urdf",
+    base_frame="base_footprint",
+    tool_frame="arm_tool_link",
+    joints=("torso_lift_joint", "arm_1_joint", "arm_2_joint", "arm_3_joint", "arm_4_joint",
+            "arm_5_joint", "arm_6_joint", "arm_7_joint"),
+    home=(0.15, 0.20, -1.34, -0.20, 1.94, -1.57, 1.37, 0.0),
+    kp=(2.0e4, 1000.0, 1000.0, 500.0, 500.0, 100.0, 100.0, 50.0),
+    kd=(2.0e3, 40.0, 40.0, 20.0, 20.0, 5.0, 5.0, 3.0),
+    gripper_rpy=(0.0, math.pi / 2, 0.0),
+    shoulder_xyz=(0.093, 0.014, 0.8875),
+    reach=(0.30, 0.60),
+)
+
+ARM_KINDS = {arm.kind: arm for arm in (UR3, TIAGO)}

@@ -1,0 +1,126 @@
+"""run_scenario: build the station, simulate, and write the run's outputs into a folder."""
+
+import math
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+from pydrake.geometry import Meshcat
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+
+from rearrange_drake.report import RunReport, object_pose_record
+from rearrange_drake.scenario import Scenario
+from rearrange_drake.station import Station, hold_home, make_station
+
+PROGRESS_STEP = 0.1  # simulated seconds between progress updates
+
+
+class Progress:
+    """One status line on stderr: the stage, and simulated time against the duration."""
+
+    def __init__(self, stream=None, enabled: bool = True):
+        self.stream = stream or sys.stderr
+        self.enabled = enabled
+        self._tty = getattr(self.stream, "isatty", lambda: False)()
+        self._last_line = ""
+
+    def stage(self, text: str) -> None:
+        self._emit(f"[{text}]", final=True)
+
+    def sim(self, t: float, duration: float) -> None:
+        self._emit(f"[simulate] t = {t:5.2f} / {duration:.2f} s", final=t >= duration)
+
+    def _emit(self, line: str, final: bool) -> None:
+        if not self.enabled:
+            return
+        if self._tty:  # rewrite one line in place
+            self.stream.write("\r" + line.ljust(len(self._last_line)) + ("\n" if final else ""))
+        else:
+            self.stream.write(line + "\n")
+        self._last_line = "" if final else line
+        self.stream.flush()
+
+
+def color_image_array(station: Station, station_context) -> np.ndarray:
+    """The camera's colour image as an RGB uint8 array (renders now)."""
+    image = station.diagram.GetOutputPort("camera.color_image").Eval(station_context)
+    return np.array(image.data, copy=True)[:, :, :3]
+
+
+def write_png(path: Path, rgb: np.ndarray) -> None:
+    if not cv2.imwrite(str(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
+        raise OSError(f"could not write {path}")
+
+
+def run_scenario(scenario: Scenario, out_dir, progress: Progress | None = None) -> RunReport:
+    """Simulates a validated scenario and writes report.json, initial.png and replay.html.
+
+    Files are written to a temporary folder beside `out_dir` and moved in at the end, so an
+    interrupted run never leaves a half-written output behind.
+    """
+    progress = progress or Progress(enabled=False)
+    out_dir = Path(out_dir)
+    timings: dict[str, float] = {}
+    wall_start = time.perf_counter()
+
+    progress.stage("build station")
+    t = time.perf_counter()
+    meshcat = Meshcat() if scenario.outputs.replay else None
+    station = make_station(scenario, meshcat=meshcat)
+    builder = DiagramBuilder()
+    builder.AddSystem(station.diagram)
+    hold_home(builder, station)
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    station_context = station.diagram.GetMyContextFromRoot(context)
+    plant_context = station.plant.GetMyContextFromRoot(context)
+    timings["build_s"] = time.perf_counter() - t
+
+    progress.stage("render initial image")
+    t = time.perf_counter()
+    initial_rgb = color_image_array(station, station_context)
+    initial_poses = {name: object_pose_record(station, plant_context, name)
+                     for name in station.objects}
+    timings["render_s"] = time.perf_counter() - t
+
+    duration = scenario.simulation.duration
+    t = time.perf_counter()
+    simulator.Initialize()
+    if station.visualizer is not None:
+        station.visualizer.StartRecording(False)
+    progress.sim(0.0, duration)
+    steps = max(1, math.ceil(duration / PROGRESS_STEP - 1e-9))
+    for k in range(1, steps + 1):
+        simulator.AdvanceTo(min(duration, k * PROGRESS_STEP))
+        progress.sim(context.get_time(), duration)
+    timings["simulate_s"] = time.perf_counter() - t
+
+    progress.stage("write outputs")
+    report = RunReport.from_run(scenario, station, plant_context, initial_poses,
+                                sim_time=context.get_time(), timings=timings)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=".partial-", dir=out_dir.parent))
+    try:
+        write_png(staging / "initial.png", initial_rgb)
+        files = ["report.json", "initial.png"]
+        if station.visualizer is not None:
+            station.visualizer.StopRecording()
+            station.visualizer.PublishRecording()
+            (staging / "replay.html").write_text(meshcat.StaticHtml())
+            files.append("replay.html")
+        report.files = files
+        report.wall_time_s = time.perf_counter() - wall_start
+        report.write(staging / "report.json")
+        out_dir.mkdir(parents=True, exist_ok=True)
+        for name in files:
+            (staging / name).replace(out_dir / name)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return report
+

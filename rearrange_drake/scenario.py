@@ -1,0 +1,347 @@
+"""Scenarios: dataclasses loaded from YAML with Drake's `yaml_load_typed`, then validated.
+
+Every mistake in a scenario file is a `ScenarioError` whose message names the file and the key
+(`objects[2].label`), so the CLI can print one line and exit 2.
+
+Note: no `from __future__ import annotations` here; `yaml_load_typed` reads real type objects.
+"""
+
+import dataclasses as dc
+import math
+import typing
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from rearrange_drake.geometry import inside_rectangle, obb_corners, obbs_overlap
+from rearrange_drake.models import TABLE_HEIGHT, TABLE_SIZE, load_catalogue
+from rearrange_drake.robots import ARM_KINDS
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be run; the message names the file and the key."""
+
+
+@dc.dataclass
+class RobotSpec:
+    kind: str = "ur3"  # one of robots.ARM_KINDS
+    name: str = ""  # defaults to the kind
+    base_xyz: list[float] = dc.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    base_yaw_deg: float = 0.0
+    home: list[float] = dc.field(default_factory=list)  # joint positions; default: the kind's
+
+
+@dc.dataclass
+class ObjectSpec:
+    label: str = ""  # a catalogue class (COCO name)
+    xy: list[float] = dc.field(default_factory=list)  # on the table top, world frame (m)
+    yaw_deg: float = 0.0
+    name: str = ""  # defaults to "<class>_<k>"
+
+
+@dc.dataclass
+class RandomObjects:
+    """Objects placed at random (seeded by the scenario's seed), never overlapping, each
+    inside the table and within reach of some arm."""
+    count: int = 0
+    classes: list[str] = dc.field(default_factory=list)  # drawn from; empty: whole catalogue
+    min_gap: float = 0.02  # clearance between footprints (m)
+    edge_margin: float = 0.04  # clearance to the table edge (m)
+
+
+@dc.dataclass
+class CameraSpec:
+    width: int = 640
+    height: int = 480
+    fov_y_deg: float = 45.0
+    height_above_table: float = 1.0  # the camera looks straight down at the table centre
+
+
+@dc.dataclass
+class SimulationSpec:
+    time_step: float = 1e-3
+    duration: float = 2.0  # simulated seconds
+    publish_period: float = 0.02  # Meshcat recording period (s)
+
+
+@dc.dataclass
+class OutputSpec:
+    replay: bool = True  # write replay.html (Meshcat's static page)
+
+
+@dc.dataclass
+class Scenario:
+    name: str = ""
+    seed: int = 0
+    robots: list[RobotSpec] = dc.field(default_factory=list)
+    objects: list[ObjectSpec] = dc.field(default_factory=list)
+    random_objects: RandomObjects = dc.field(default_factory=RandomObjects)
+    camera: CameraSpec = dc.field(default_factory=CameraSpec)
+    simulation: SimulationSpec = dc.field(default_factory=SimulationSpec)
+    outputs: OutputSpec = dc.field(default_factory=OutputSpec)
+    source: str = dc.field(default="", metadata={"internal": True})  # the file it came from
+
+
+# ---------------------------------------------------------------- loading
+
+def load_scenario(path, overrides: typing.Sequence[str] = ()) -> Scenario:
+    """Reads, overrides (`key.sub[0]=value`), type-checks and validates a scenario file.
+
+    Random objects are resolved into explicit ones, so the returned scenario lists every
+    object the world will hold.
+    """
+    path = Path(path)
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except OSError as e:
+        raise ScenarioError(f"{path}: cannot read: {e.strerror}") from None
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f" (line {mark.line + 1})" if mark else ""
+        raise ScenarioError(f"{path}: not valid YAML{where}") from None
+    if raw is None:
+        raw = {}
+    if not isinstance(raw, dict):
+        raise ScenarioError(f"{path}: the top level must be a mapping of keys")
+    for item in overrides:
+        _apply_override(raw, item, path)
+    return scenario_from_dict(raw, source=str(path))
+
+
+def scenario_from_dict(raw: dict, source: str = "<scenario>") -> Scenario:
+    from pydrake.common.yaml import yaml_load_typed
+
+    _check_against_schema(raw, Scenario, "", source)
+    try:
+        scenario = yaml_load_typed(schema=Scenario, data=yaml.safe_dump(raw))
+    except (RuntimeError, ValueError, TypeError) as e:  # the check above should catch these
+        raise ScenarioError(f"{source}: {e}") from None
+    scenario.source = source
+    if not scenario.name:
+        scenario.name = Path(source).stem
+    validate(scenario)
+    return scenario
+
+
+def _apply_override(raw: dict, item: str, source) -> None:
+    if "=" not in item:
+        raise ScenarioError(f"{source}: --set {item!r}: expected key=value")
+    key, text = item.split("=", 1)
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError:
+        raise ScenarioError(f"{source}: --set {key}: value {text!r} is not valid YAML") from None
+    tokens = _parse_key(key, source)
+    node = raw
+    for token, nxt in zip(tokens, tokens[1:] + [None]):
+        last = nxt is None
+        if isinstance(token, int):
+            if not isinstance(node, list) or token >= len(node):
+                raise ScenarioError(f"{source}: --set {key}: index [{token}] does not exist")
+            if last:
+                node[token] = value
+            else:
+                node = node[token]
+        else:
+            if not isinstance(node, dict):
+                raise ScenarioError(f"{source}: --set {key}: {token} is not inside a mapping")
+            if last:
+                node[token] = value
+            else:
+                node = node.setdefault(token, [] if isinstance(nxt, int) else {})
+
+
+def _parse_key(key: str, source) -> list:
+    tokens: list = []
+    for part in key.split("."):
+        name, _, rest = part.partition("[")
+        if name:
+            tokens.append(name)
+        while rest:
+            index, _, rest = rest.partition("]")
+            if not index.isdigit():
+                raise ScenarioError(f"{source}: --set {key}: bad index [{index}]")
+            tokens.append(int(index))
+            rest = rest.lstrip("[")
+    if not tokens:
+        raise ScenarioError(f"{source}: --set: empty key")
+    return tokens
+
+
+def _type_name(tp) -> str:
+    return getattr(tp, "__name__", str(tp))
+
+
+def _check_against_schema(value, tp, path: str, source: str) -> None:
+    """Walks raw YAML against the dataclass types, so errors name the offending key."""
+    where = path or "<top level>"
+    origin = typing.get_origin(tp)
+    if dc.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ScenarioError(f"{source}: {where}: expected a mapping, got {value!r}")
+        fields = {f.name: f for f in dc.fields(tp) if not f.metadata.get("internal")}
+        hints = typing.get_type_hints(tp)
+        for key, item in value.items():
+            child = f"{path}.{key}" if path else str(key)
+            if key not in fields:
+                known = ", ".join(fields)
+                raise ScenarioError(f"{source}: {child}: unknown key (known: {known})")
+            _check_against_schema(item, hints[key], child, source)
+    elif origin is list:
+        if not isinstance(value, list):
+            raise ScenarioError(f"{source}: {where}: expected a list, got {value!r}")
+        (item_tp,) = typing.get_args(tp)
+        for k, item in enumerate(value):
+            _check_against_schema(item, item_tp, f"{path}[{k}]", source)
+    elif tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ScenarioError(f"{source}: {where}: expected a number, got {value!r}")
+    elif tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ScenarioError(f"{source}: {where}: expected an integer, got {value!r}")
+    elif tp is bool:
+        if not isinstance(value, bool):
+            raise ScenarioError(f"{source}: {where}: expected true or false, got {value!r}")
+    elif tp is str:
+        if not isinstance(value, str):
+            raise ScenarioError(f"{source}: {where}: expected a string, got {value!r}")
+    else:  # pragma: no cover - a schema type this checker does not know
+        raise ScenarioError(f"{source}: {where}: unsupported type {_type_name(tp)}")
+
+
+# ---------------------------------------------------------------- validation
+
+def robot_shoulder_xy(robot: RobotSpec) -> np.ndarray:
+    kind = ARM_KINDS[robot.kind]
+    yaw = math.radians(robot.base_yaw_deg)
+    c, s = math.cos(yaw), math.sin(yaw)
+    sx, sy, _ = kind.shoulder_xyz
+    return np.array([robot.base_xyz[0] + c * sx - s * sy, robot.base_xyz[1] + s * sx + c * sy])
+
+
+def reachable_by(scenario: Scenario, xy) -> list[str]:
+    """Names of the arms whose rough reach band holds the point (see robots.ArmKind.reach)."""
+    names = []
+    for robot in scenario.robots:
+        lo, hi = ARM_KINDS[robot.kind].reach
+        d = float(np.linalg.norm(np.asarray(xy[:2]) - robot_shoulder_xy(robot)))
+        if lo <= d <= hi:
+            names.append(robot.name)
+    return names
+
+
+def object_corners(spec: ObjectSpec) -> np.ndarray:
+    cls = load_catalogue()[spec.label]
+    return obb_corners(spec.xy, cls.footprint(), math.radians(spec.yaw_deg))
+
+
+def validate(scenario: Scenario) -> None:
+    src = scenario.source
+    if not scenario.robots:
+        raise ScenarioError(f"{src}: robots: at least one robot is needed")
+    names = set()
+    for k, robot in enumerate(scenario.robots):
+        key = f"robots[{k}]"
+        if robot.kind not in ARM_KINDS:
+            raise ScenarioError(f"{src}: {key}.kind: unknown robot {robot.kind!r} "
+                                f"(known: {', '.join(ARM_KINDS)})")
+        robot.name = robot.name or robot.kind
+        if robot.name in names:
+            raise ScenarioError(f"{src}: {key}.name: {robot.name!r} is used twice")
+        names.add(robot.name)
+        if len(robot.base_xyz) != 3:
+            raise ScenarioError(f"{src}: {key}.base_xyz: expected [x, y, z]")
+        n = len(ARM_KINDS[robot.kind].joints)
+        if robot.home and len(robot.home) != n:
+            raise ScenarioError(f"{src}: {key}.home: expected {n} joint positions")
+    for key, value in (("simulation.time_step", scenario.simulation.time_step),
+                       ("simulation.duration", scenario.simulation.duration),
+                       ("simulation.publish_period", scenario.simulation.publish_period),
+                       ("camera.fov_y_deg", scenario.camera.fov_y_deg),
+                       ("camera.height_above_table", scenario.camera.height_above_table)):
+        if not value > 0:
+            raise ScenarioError(f"{src}: {key}: must be positive, got {value}")
+    if scenario.camera.width < 16 or scenario.camera.height < 16:
+        raise ScenarioError(f"{src}: camera: width and height must be at least 16 pixels")
+
+    catalogue = load_catalogue()
+    half = (TABLE_SIZE[0] / 2, TABLE_SIZE[1] / 2)
+    counts: dict[str, int] = {}
+    for k, obj in enumerate(scenario.objects):
+        key = f"objects[{k}]"
+        if obj.label not in catalogue:
+            raise ScenarioError(f"{src}: {key}.label: unknown object class {obj.label!r} "
+                                f"(known: {', '.join(catalogue)})")
+        if len(obj.xy) != 2:
+            raise ScenarioError(f"{src}: {key}.xy: expected [x, y]")
+        if not inside_rectangle(object_corners(obj), half):
+            raise ScenarioError(f"{src}: {key}.xy: {obj.label} at {obj.xy} is off the table "
+                                f"(top spans x in ±{half[0]}, y in ±{half[1]} m)")
+        if not obj.name:
+            obj.name = f"{catalogue[obj.label].model_name}_{counts.get(obj.label, 0)}"
+        counts[obj.label] = counts.get(obj.label, 0) + 1
+    _check_unique_names(scenario.objects, src)
+    for i, a in enumerate(scenario.objects):
+        for j in range(i):
+            b = scenario.objects[j]
+            if obbs_overlap(object_corners(a), object_corners(b)):
+                raise ScenarioError(f"{src}: objects[{i}].xy: {a.name} overlaps objects[{j}] "
+                                    f"({b.name})")
+    _place_random_objects(scenario, counts)
+
+
+def _check_unique_names(objects, src) -> None:
+    seen = {}
+    for k, obj in enumerate(objects):
+        if obj.name in seen:
+            raise ScenarioError(f"{src}: objects[{k}].name: {obj.name!r} is used twice "
+                                f"(also objects[{seen[obj.name]}])")
+        seen[obj.name] = k
+
+
+MAX_PLACEMENT_TRIES = 2000  # per object: a crowded table fails cleanly instead of hanging
+
+
+def _place_random_objects(scenario: Scenario, counts: dict[str, int]) -> None:
+    spec = scenario.random_objects
+    src = scenario.source
+    if spec.count < 0:
+        raise ScenarioError(f"{src}: random_objects.count: must be >= 0")
+    if spec.count == 0:
+        return
+    catalogue = load_catalogue()
+    classes = spec.classes or list(catalogue)
+    for k, label in enumerate(classes):
+        if label not in catalogue:
+            raise ScenarioError(f"{src}: random_objects.classes[{k}]: unknown object class "
+                                f"{label!r}")
+    rng = np.random.default_rng(scenario.seed)
+    half = np.array([TABLE_SIZE[0] / 2, TABLE_SIZE[1] / 2])
+    placed = list(scenario.objects)
+    for n in range(spec.count):
+        label = classes[rng.integers(len(classes))]
+        for _ in range(MAX_PLACEMENT_TRIES):
+            xy = rng.uniform(-half + spec.edge_margin, half - spec.edge_margin)
+            candidate = ObjectSpec(label=label, xy=[float(xy[0]), float(xy[1])],
+                                   yaw_deg=float(rng.uniform(0.0, 360.0)))
+            corners = object_corners(candidate)
+            if not inside_rectangle(corners, half, spec.edge_margin):
+                continue
+            if not reachable_by(scenario, xy):
+                continue
+            if any(obbs_overlap(corners, object_corners(o), spec.min_gap) for o in placed):
+                continue
+            break
+        else:
+            raise ScenarioError(f"{src}: random_objects.count: could only place {n} of "
+                                f"{spec.count} objects without overlap within reach")
+        candidate.name = f"{catalogue[label].model_name}_{counts.get(label, 0)}"
+        counts[label] = counts.get(label, 0) + 1
+        placed.append(candidate)
+    scenario.objects = placed
+    _check_unique_names(scenario.objects, src)
+
+
+def table_top_z() -> float:
+    return TABLE_HEIGHT
