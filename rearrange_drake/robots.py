@@ -49,7 +49,10 @@ TIAGO = ArmKind(
     tool_frame="arm_tool_link",
     joints=("torso_lift_joint", "arm_1_joint", "arm_2_joint", "arm_3_joint", "arm_4_joint",
             "arm_5_joint", "arm_6_joint", "arm_7_joint"),
-    home=(0.15, 0.20, -1.34, -0.20, 1.94, -1.57, 1.37, 0.0),
+    # Raised, gripper down above the table's far edge and outside the camera's view. (PAL's
+    # tucked home, 0.15 / [0.20, -1.34, -0.20, 1.94, -1.57, 1.37, 0.0], holds the gripper
+    # below the table top, where no path to the table starts well.)
+    home=(0.236, 1.643, 1.021, -2.26, 2.248, -2.002, 1.291, 0.966),
     kp=(2.0e4, 1000.0, 1000.0, 500.0, 500.0, 100.0, 100.0, 50.0),
     kd=(2.0e3, 40.0, 40.0, 20.0, 20.0, 5.0, 5.0, 3.0),
     gripper_rpy=(0.0, math.pi / 2, 0.0),

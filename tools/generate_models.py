@@ -31,7 +31,7 @@ PI = math.pi
 # ---------------------------------------------------------------- helpers
 
 def _fmt(values) -> str:
-    return " ".join(f"{v:.6g}" if abs(v) > 1e-12 else "0" for v in values)
+    return " ".join(f"{v:.9g}" if abs(v) > 1e-12 else "0" for v in values)
 
 
 def _rpy_z_to(direction) -> tuple[float, float, float]:
@@ -150,7 +150,7 @@ def _urdf(robot_name, links, joints, collision_group) -> str:
         out.append(f'    <origin xyz="{_fmt(j.xyz)}" rpy="{_fmt(j.rpy)}"/>')
         if j.kind != "fixed":
             out.append('    <axis xyz="0 0 1"/>')
-            out.append(f'    <limit lower="{j.lower:.6g}" upper="{j.upper:.6g}" '
+            out.append(f'    <limit lower="{j.lower:.9g}" upper="{j.upper:.9g}" '
                        f'velocity="{j.velocity:.6g}" effort="{j.effort:.6g}"/>')
             out.append('    <dynamics damping="0.1"/>')
         out.append("  </joint>")
@@ -290,6 +290,13 @@ def _sdf_inertial(mass, com, inertia) -> str:
             f"</inertia></inertial>")
 
 
+# Rigid-rigid pairs (objects on the table) fall back to point contact. SAP damps point contact
+# through the relaxation time; its default lets a resting phone creep ~8 mm into the table
+# over 0.5 s, 1 ms keeps that under 0.1 mm.
+POINT_STIFFNESS = 1e5  # N/m
+RELAXATION_TIME = 1e-3  # s
+
+
 def _hydro(modulus, mu, compliant=True, resolution=None) -> str:
     kind = "<drake:compliant_hydroelastic/>" if compliant else "<drake:rigid_hydroelastic/>"
     res = f"<drake:mesh_resolution_hint>{resolution:.6g}</drake:mesh_resolution_hint>" \
@@ -299,6 +306,8 @@ def _hydro(modulus, mu, compliant=True, resolution=None) -> str:
     return (f"<drake:proximity_properties>{kind}{modulus_tag}{res}"
             f"<drake:mu_dynamic>{mu}</drake:mu_dynamic><drake:mu_static>{mu}</drake:mu_static>"
             f"<drake:hunt_crossley_dissipation>3.0</drake:hunt_crossley_dissipation>"
+            f"<drake:point_contact_stiffness>{POINT_STIFFNESS:.6g}</drake:point_contact_stiffness>"
+            f"<drake:relaxation_time>{RELAXATION_TIME:.6g}</drake:relaxation_time>"
             f"</drake:proximity_properties>")
 
 

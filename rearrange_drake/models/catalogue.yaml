@@ -90,12 +90,12 @@ banana:
   mass: 0.12
   symmetry: none
   has_handle: false
-  grasp: {xy: [0.0, -0.004], height: 0.015, width: 0.034}
+  grasp: {xy: [-0.008, -0.004], height: 0.015, width: 0.034}
   parts:
-    - {role: body, shape: box, size: [0.080, 0.034, 0.030], xyz: [0.0, -0.004, 0.015], rgba: [0.98, 0.85, 0.15, 1]}
-    - {role: body, shape: box, size: [0.050, 0.030, 0.026], xyz: [-0.060, 0.006, 0.013], yaw: 0.35, rgba: [0.98, 0.85, 0.15, 1]}
-    - {role: body, shape: box, size: [0.050, 0.030, 0.026], xyz: [0.060, 0.006, 0.013], yaw: -0.35, rgba: [0.98, 0.85, 0.15, 1]}
-    - {role: feature, shape: box, size: [0.020, 0.012, 0.012], xyz: [0.093, 0.017, 0.012], yaw: -0.35, rgba: [0.40, 0.28, 0.08, 1]}
+    - {role: body, shape: box, size: [0.080, 0.034, 0.030], xyz: [-0.008, -0.004, 0.015], rgba: [0.98, 0.85, 0.15, 1]}
+    - {role: body, shape: box, size: [0.050, 0.030, 0.026], xyz: [-0.068, 0.006, 0.013], yaw: 0.35, rgba: [0.98, 0.85, 0.15, 1]}
+    - {role: body, shape: box, size: [0.050, 0.030, 0.026], xyz: [0.052, 0.006, 0.013], yaw: -0.35, rgba: [0.98, 0.85, 0.15, 1]}
+    - {role: feature, shape: box, size: [0.020, 0.012, 0.012], xyz: [0.085, 0.017, 0.012], yaw: -0.35, rgba: [0.40, 0.28, 0.08, 1]}
 
 cup:
   mass: 0.20

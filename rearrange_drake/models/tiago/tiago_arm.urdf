@@ -43,8 +43,8 @@
       <mass value="1.56343"/>
       <inertia ixx="0.00244596" ixy="-0.000147707" ixz="0.000234816" iyy="0.00336976" iyz="3.66313e-05" izz="0.00333457"/>
     </inertial>
-    <visual name="arm_1_link_visual_0"><origin xyz="0.0625 0.00975 -0.0155" rpy="0 1.8111 0.154753"/><geometry><cylinder radius="0.055" length="0.130255"/></geometry><material><color rgba="0.92 0.92 0.92 1"/></material></visual>
-    <collision name="arm_1_link_collision_0"><origin xyz="0.0625 0.00975 -0.0155" rpy="0 1.8111 0.154753"/><geometry><cylinder radius="0.055" length="0.130255"/></geometry></collision>
+    <visual name="arm_1_link_visual_0"><origin xyz="0.0625 0.00975 -0.0155" rpy="0 1.81109786 0.154752691"/><geometry><cylinder radius="0.055" length="0.130255"/></geometry><material><color rgba="0.92 0.92 0.92 1"/></material></visual>
+    <collision name="arm_1_link_collision_0"><origin xyz="0.0625 0.00975 -0.0155" rpy="0 1.81109786 0.154752691"/><geometry><cylinder radius="0.055" length="0.130255"/></geometry></collision>
   </link>
   <link name="arm_2_link">
     <inertial>
@@ -52,8 +52,8 @@
       <mass value="1.8004"/>
       <inertia ixx="0.00225052" ixy="0" ixz="1.28833e-06" iyy="0.00232739" iyz="0" izz="0.00232737"/>
     </inertial>
-    <visual name="arm_2_link_visual_0"><origin xyz="0.04475 0 -0.00075" rpy="0 1.58755 0"/><geometry><cylinder radius="0.05" length="0.0895126"/></geometry><material><color rgba="0.2 0.2 0.22 1"/></material></visual>
-    <collision name="arm_2_link_collision_0"><origin xyz="0.04475 0 -0.00075" rpy="0 1.58755 0"/><geometry><cylinder radius="0.05" length="0.0895126"/></geometry></collision>
+    <visual name="arm_2_link_visual_0"><origin xyz="0.04475 0 -0.00075" rpy="0 1.58755453 0"/><geometry><cylinder radius="0.05" length="0.0895126"/></geometry><material><color rgba="0.2 0.2 0.22 1"/></material></visual>
+    <collision name="arm_2_link_collision_0"><origin xyz="0.04475 0 -0.00075" rpy="0 1.58755453 0"/><geometry><cylinder radius="0.05" length="0.0895126"/></geometry></collision>
   </link>
   <link name="arm_3_link">
     <inertial>
@@ -61,8 +61,8 @@
       <mass value="1.8"/>
       <inertia ixx="0.00863588" ixy="-6.89495e-05" ixz="-0.000566918" iyy="0.00859387" iyz="-0.00076534" izz="0.00239416"/>
     </inertial>
-    <visual name="arm_3_link_visual_0"><origin xyz="-0.01 -0.0135 -0.111" rpy="0 2.99138 -2.20835"/><geometry><cylinder radius="0.05" length="0.224528"/></geometry><material><color rgba="0.92 0.92 0.92 1"/></material></visual>
-    <collision name="arm_3_link_collision_0"><origin xyz="-0.01 -0.0135 -0.111" rpy="0 2.99138 -2.20835"/><geometry><cylinder radius="0.05" length="0.224528"/></geometry></collision>
+    <visual name="arm_3_link_visual_0"><origin xyz="-0.01 -0.0135 -0.111" rpy="0 2.99137873 -2.20834512"/><geometry><cylinder radius="0.05" length="0.224528"/></geometry><material><color rgba="0.92 0.92 0.92 1"/></material></visual>
+    <collision name="arm_3_link_collision_0"><origin xyz="-0.01 -0.0135 -0.111" rpy="0 2.99137873 -2.20834512"/><geometry><cylinder radius="0.05" length="0.224528"/></geometry></collision>
   </link>
   <link name="arm_4_link">
     <inertial>
@@ -70,8 +70,8 @@
       <mass value="1.4327"/>
       <inertia ixx="0.00155548" ixy="0.000300978" ixz="0.00040632" iyy="0.00395625" iyz="-5.0163e-05" izz="0.00392568"/>
     </inertial>
-    <visual name="arm_4_link_visual_0"><origin xyz="-0.081 0.01 0.0135" rpy="0 1.40687 3.01876"/><geometry><cylinder radius="0.045" length="0.165448"/></geometry><material><color rgba="0.2 0.2 0.22 1"/></material></visual>
-    <collision name="arm_4_link_collision_0"><origin xyz="-0.081 0.01 0.0135" rpy="0 1.40687 3.01876"/><geometry><cylinder radius="0.045" length="0.165448"/></geometry></collision>
+    <visual name="arm_4_link_visual_0"><origin xyz="-0.081 0.01 0.0135" rpy="0 1.40686975 3.01875741"/><geometry><cylinder radius="0.045" length="0.165448"/></geometry><material><color rgba="0.2 0.2 0.22 1"/></material></visual>
+    <collision name="arm_4_link_collision_0"><origin xyz="-0.081 0.01 0.0135" rpy="0 1.40686975 3.01875741"/><geometry><cylinder radius="0.045" length="0.165448"/></geometry></collision>
   </link>
   <link name="arm_5_link">
     <inertial>
@@ -126,56 +126,56 @@
   </joint>
   <joint name="arm_1_joint" type="revolute">
     <parent link="torso_lift_link"/><child link="arm_1_link"/>
-    <origin xyz="0.15505 0.014 -0.151" rpy="0 0 -1.5708"/>
+    <origin xyz="0.15505 0.014 -0.151" rpy="0 0 -1.57079633"/>
     <axis xyz="0 0 1"/>
-    <limit lower="0" upper="2.74889" velocity="1.95" effort="43"/>
+    <limit lower="0" upper="2.74889357" velocity="1.95" effort="43"/>
     <dynamics damping="0.1"/>
   </joint>
   <joint name="arm_2_joint" type="revolute">
     <parent link="arm_1_link"/><child link="arm_2_link"/>
-    <origin xyz="0.125 0.0195 -0.031" rpy="1.5708 0 0"/>
+    <origin xyz="0.125 0.0195 -0.031" rpy="1.57079633 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-1.5708" upper="1.09083" velocity="1.95" effort="43"/>
+    <limit lower="-1.57079633" upper="1.09083078" velocity="1.95" effort="43"/>
     <dynamics damping="0.1"/>
   </joint>
   <joint name="arm_3_joint" type="revolute">
     <parent link="arm_2_link"/><child link="arm_3_link"/>
-    <origin xyz="0.0895 0 -0.0015" rpy="-1.5708 0 1.5708"/>
+    <origin xyz="0.0895 0 -0.0015" rpy="-1.57079633 0 1.57079633"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-3.53429" upper="1.5708" velocity="2.35" effort="26"/>
+    <limit lower="-3.53429174" upper="1.57079633" velocity="2.35" effort="26"/>
     <dynamics damping="0.1"/>
   </joint>
   <joint name="arm_4_joint" type="revolute">
     <parent link="arm_3_link"/><child link="arm_4_link"/>
-    <origin xyz="-0.02 -0.027 -0.222" rpy="-1.5708 -1.5708 0"/>
+    <origin xyz="-0.02 -0.027 -0.222" rpy="-1.57079633 -1.57079633 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-0.392699" upper="2.35619" velocity="2.35" effort="26"/>
+    <limit lower="-0.392699082" upper="2.35619449" velocity="2.35" effort="26"/>
     <dynamics damping="0.1"/>
   </joint>
   <joint name="arm_5_joint" type="revolute">
     <parent link="arm_4_link"/><child link="arm_5_link"/>
-    <origin xyz="-0.162 0.02 0.027" rpy="1.5708 -1.5708 -1.5708"/>
+    <origin xyz="-0.162 0.02 0.027" rpy="1.57079633 -1.57079633 -1.57079633"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-2.0944" upper="2.0944" velocity="1.95" effort="3"/>
+    <limit lower="-2.0943951" upper="2.0943951" velocity="1.95" effort="3"/>
     <dynamics damping="0.1"/>
   </joint>
   <joint name="arm_6_joint" type="revolute">
     <parent link="arm_5_link"/><child link="arm_6_link"/>
-    <origin xyz="0 0 0.15" rpy="0 -1.5708 -1.5708"/>
+    <origin xyz="0 0 0.15" rpy="0 -1.57079633 -1.57079633"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-1.41372" upper="1.41372" velocity="1.76" effort="6.6"/>
+    <limit lower="-1.41371669" upper="1.41371669" velocity="1.76" effort="6.6"/>
     <dynamics damping="0.1"/>
   </joint>
   <joint name="arm_7_joint" type="revolute">
     <parent link="arm_6_link"/><child link="arm_7_link"/>
-    <origin xyz="0 0 0" rpy="1.5708 0 1.5708"/>
+    <origin xyz="0 0 0" rpy="1.57079633 0 1.57079633"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-2.0944" upper="2.0944" velocity="1.76" effort="6.6"/>
+    <limit lower="-2.0943951" upper="2.0943951" velocity="1.76" effort="6.6"/>
     <dynamics damping="0.1"/>
   </joint>
   <joint name="arm_tool_joint" type="fixed">
     <parent link="arm_7_link"/><child link="arm_tool_link"/>
-    <origin xyz="0 0 0.046" rpy="1.5708 -1.5708 3.14159"/>
+    <origin xyz="0 0 0.046" rpy="1.57079633 -1.57079633 3.14159265"/>
   </joint>
   <transmission name="torso_lift_joint_transmission"><type>transmission_interface/SimpleTransmission</type><joint name="torso_lift_joint"><hardwareInterface>PositionJointInterface</hardwareInterface></joint><actuator name="torso_lift_joint_motor"><drake:rotor_inertia value="0.0001"/><drake:gear_ratio value="100"/><mechanicalReduction>1</mechanicalReduction></actuator></transmission>
   <transmission name="arm_1_joint_transmission"><type>transmission_interface/SimpleTransmission</type><joint name="arm_1_joint"><hardwareInterface>PositionJointInterface</hardwareInterface></joint><actuator name="arm_1_joint_motor"><drake:rotor_inertia value="1e-05"/><drake:gear_ratio value="100"/><mechanicalReduction>1</mechanicalReduction></actuator></transmission>

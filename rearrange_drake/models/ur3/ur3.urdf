@@ -27,8 +27,8 @@
     </inertial>
     <visual name="shoulder_link_visual_0"><origin xyz="0 0 -0.045" rpy="0 0 0"/><geometry><cylinder radius="0.06" length="0.13"/></geometry><material><color rgba="0.25 0.45 0.75 1"/></material></visual>
     <collision name="shoulder_link_collision_0"><origin xyz="0 0 -0.045" rpy="0 0 0"/><geometry><cylinder radius="0.06" length="0.13"/></geometry></collision>
-    <visual name="shoulder_link_visual_1"><origin xyz="0 -0.03 0" rpy="0 1.5708 -1.5708"/><geometry><cylinder radius="0.06" length="0.06"/></geometry><material><color rgba="0.25 0.45 0.75 1"/></material></visual>
-    <collision name="shoulder_link_collision_1"><origin xyz="0 -0.03 0" rpy="0 1.5708 -1.5708"/><geometry><cylinder radius="0.06" length="0.06"/></geometry></collision>
+    <visual name="shoulder_link_visual_1"><origin xyz="0 -0.03 0" rpy="0 1.57079633 -1.57079633"/><geometry><cylinder radius="0.06" length="0.06"/></geometry><material><color rgba="0.25 0.45 0.75 1"/></material></visual>
+    <collision name="shoulder_link_collision_1"><origin xyz="0 -0.03 0" rpy="0 1.57079633 -1.57079633"/><geometry><cylinder radius="0.06" length="0.06"/></geometry></collision>
   </link>
   <link name="upper_arm_link">
     <inertial>
@@ -38,10 +38,10 @@
     </inertial>
     <visual name="upper_arm_link_visual_0"><origin xyz="0 0 0.115" rpy="0 0 0"/><geometry><cylinder radius="0.06" length="0.11"/></geometry><material><color rgba="0.72 0.74 0.78 1"/></material></visual>
     <collision name="upper_arm_link_collision_0"><origin xyz="0 0 0.115" rpy="0 0 0"/><geometry><cylinder radius="0.06" length="0.11"/></geometry></collision>
-    <visual name="upper_arm_link_visual_1"><origin xyz="-0.121825 0 0.12" rpy="0 1.5708 3.14159"/><geometry><cylinder radius="0.054" length="0.24365"/></geometry><material><color rgba="0.72 0.74 0.78 1"/></material></visual>
-    <collision name="upper_arm_link_collision_1"><origin xyz="-0.121825 0 0.12" rpy="0 1.5708 3.14159"/><geometry><cylinder radius="0.054" length="0.24365"/></geometry></collision>
-    <visual name="upper_arm_link_visual_2"><origin xyz="-0.24365 0 0.125" rpy="0 3.14159 0"/><geometry><cylinder radius="0.06" length="0.09"/></geometry><material><color rgba="0.72 0.74 0.78 1"/></material></visual>
-    <collision name="upper_arm_link_collision_2"><origin xyz="-0.24365 0 0.125" rpy="0 3.14159 0"/><geometry><cylinder radius="0.06" length="0.09"/></geometry></collision>
+    <visual name="upper_arm_link_visual_1"><origin xyz="-0.121825 0 0.12" rpy="0 1.57079633 3.14159265"/><geometry><cylinder radius="0.054" length="0.24365"/></geometry><material><color rgba="0.72 0.74 0.78 1"/></material></visual>
+    <collision name="upper_arm_link_collision_1"><origin xyz="-0.121825 0 0.12" rpy="0 1.57079633 3.14159265"/><geometry><cylinder radius="0.054" length="0.24365"/></geometry></collision>
+    <visual name="upper_arm_link_visual_2"><origin xyz="-0.24365 0 0.125" rpy="0 3.14159265 0"/><geometry><cylinder radius="0.06" length="0.09"/></geometry><material><color rgba="0.72 0.74 0.78 1"/></material></visual>
+    <collision name="upper_arm_link_collision_2"><origin xyz="-0.24365 0 0.125" rpy="0 3.14159265 0"/><geometry><cylinder radius="0.06" length="0.09"/></geometry></collision>
   </link>
   <link name="forearm_link">
     <inertial>
@@ -49,8 +49,8 @@
       <mass value="1.26"/>
       <inertia ixx="0.0065468" ixy="0" ixz="0" iyy="0.0065468" iyz="0" izz="0.0035438"/>
     </inertial>
-    <visual name="forearm_link_visual_0"><origin xyz="-0.106625 0 0.0275" rpy="0 1.5708 3.14159"/><geometry><cylinder radius="0.04" length="0.21325"/></geometry><material><color rgba="0.72 0.74 0.78 1"/></material></visual>
-    <collision name="forearm_link_collision_0"><origin xyz="-0.106625 0 0.0275" rpy="0 1.5708 3.14159"/><geometry><cylinder radius="0.04" length="0.21325"/></geometry></collision>
+    <visual name="forearm_link_visual_0"><origin xyz="-0.106625 0 0.0275" rpy="0 1.57079633 3.14159265"/><geometry><cylinder radius="0.04" length="0.21325"/></geometry><material><color rgba="0.72 0.74 0.78 1"/></material></visual>
+    <collision name="forearm_link_collision_0"><origin xyz="-0.106625 0 0.0275" rpy="0 1.57079633 3.14159265"/><geometry><cylinder radius="0.04" length="0.21325"/></geometry></collision>
     <visual name="forearm_link_visual_1"><origin xyz="-0.21325 0 0.04875" rpy="0 0 0"/><geometry><cylinder radius="0.04" length="0.0425"/></geometry><material><color rgba="0.72 0.74 0.78 1"/></material></visual>
     <collision name="forearm_link_collision_1"><origin xyz="-0.21325 0 0.04875" rpy="0 0 0"/><geometry><cylinder radius="0.04" length="0.0425"/></geometry></collision>
   </link>
@@ -60,8 +60,8 @@
       <mass value="0.8"/>
       <inertia ixx="0.0016106" ixy="0" ixz="0" iyy="0.0016106" iyz="0" izz="0.00225"/>
     </inertial>
-    <visual name="wrist_1_link_visual_0"><origin xyz="0 -0.03 -0.01" rpy="0 1.24905 -1.5708"/><geometry><cylinder radius="0.045" length="0.0632456"/></geometry><material><color rgba="0.25 0.45 0.75 1"/></material></visual>
-    <collision name="wrist_1_link_collision_0"><origin xyz="0 -0.03 -0.01" rpy="0 1.24905 -1.5708"/><geometry><cylinder radius="0.045" length="0.0632456"/></geometry></collision>
+    <visual name="wrist_1_link_visual_0"><origin xyz="0 -0.03 -0.01" rpy="0 1.24904577 -1.57079633"/><geometry><cylinder radius="0.045" length="0.0632456"/></geometry><material><color rgba="0.25 0.45 0.75 1"/></material></visual>
+    <collision name="wrist_1_link_collision_0"><origin xyz="0 -0.03 -0.01" rpy="0 1.24904577 -1.57079633"/><geometry><cylinder radius="0.045" length="0.0632456"/></geometry></collision>
   </link>
   <link name="wrist_2_link">
     <inertial>
@@ -69,8 +69,8 @@
       <mass value="0.8"/>
       <inertia ixx="0.0015722" ixy="0" ixz="0" iyy="0.0015722" iyz="0" izz="0.00225"/>
     </inertial>
-    <visual name="wrist_2_link_visual_0"><origin xyz="0 0.03 -0.01" rpy="0 1.24905 1.5708"/><geometry><cylinder radius="0.045" length="0.0632456"/></geometry><material><color rgba="0.25 0.45 0.75 1"/></material></visual>
-    <collision name="wrist_2_link_collision_0"><origin xyz="0 0.03 -0.01" rpy="0 1.24905 1.5708"/><geometry><cylinder radius="0.045" length="0.0632456"/></geometry></collision>
+    <visual name="wrist_2_link_visual_0"><origin xyz="0 0.03 -0.01" rpy="0 1.24904577 1.57079633"/><geometry><cylinder radius="0.045" length="0.0632456"/></geometry><material><color rgba="0.25 0.45 0.75 1"/></material></visual>
+    <collision name="wrist_2_link_collision_0"><origin xyz="0 0.03 -0.01" rpy="0 1.24904577 1.57079633"/><geometry><cylinder radius="0.045" length="0.0632456"/></geometry></collision>
   </link>
   <link name="wrist_3_link">
     <inertial>
@@ -83,48 +83,48 @@
   </link>
   <joint name="base_link-base_link_inertia" type="fixed">
     <parent link="base_link"/><child link="base_link_inertia"/>
-    <origin xyz="0 0 0" rpy="0 0 3.14159"/>
+    <origin xyz="0 0 0" rpy="0 0 3.14159265"/>
   </joint>
   <joint name="shoulder_pan_joint" type="revolute">
     <parent link="base_link_inertia"/><child link="shoulder_link"/>
     <origin xyz="0 0 0.1519" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-6.28319" upper="6.28319" velocity="3.14159" effort="56"/>
+    <limit lower="-6.28318531" upper="6.28318531" velocity="3.14159" effort="56"/>
     <dynamics damping="0.1"/>
   </joint>
   <joint name="shoulder_lift_joint" type="revolute">
     <parent link="shoulder_link"/><child link="upper_arm_link"/>
-    <origin xyz="0 0 0" rpy="1.5708 0 0"/>
+    <origin xyz="0 0 0" rpy="1.57079633 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-6.28319" upper="6.28319" velocity="3.14159" effort="56"/>
+    <limit lower="-6.28318531" upper="6.28318531" velocity="3.14159" effort="56"/>
     <dynamics damping="0.1"/>
   </joint>
   <joint name="elbow_joint" type="revolute">
     <parent link="upper_arm_link"/><child link="forearm_link"/>
     <origin xyz="-0.24365 0 0" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-3.14159" upper="3.14159" velocity="3.14159" effort="28"/>
+    <limit lower="-3.14159265" upper="3.14159265" velocity="3.14159" effort="28"/>
     <dynamics damping="0.1"/>
   </joint>
   <joint name="wrist_1_joint" type="revolute">
     <parent link="forearm_link"/><child link="wrist_1_link"/>
     <origin xyz="-0.21325 0 0.11235" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-6.28319" upper="6.28319" velocity="6.28319" effort="12"/>
+    <limit lower="-6.28318531" upper="6.28318531" velocity="6.28319" effort="12"/>
     <dynamics damping="0.1"/>
   </joint>
   <joint name="wrist_2_joint" type="revolute">
     <parent link="wrist_1_link"/><child link="wrist_2_link"/>
-    <origin xyz="0 -0.08535 0" rpy="1.5708 0 0"/>
+    <origin xyz="0 -0.08535 0" rpy="1.57079633 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-6.28319" upper="6.28319" velocity="6.28319" effort="12"/>
+    <limit lower="-6.28318531" upper="6.28318531" velocity="6.28319" effort="12"/>
     <dynamics damping="0.1"/>
   </joint>
   <joint name="wrist_3_joint" type="revolute">
     <parent link="wrist_2_link"/><child link="wrist_3_link"/>
-    <origin xyz="0 0.0819 0" rpy="1.5708 3.14159 3.14159"/>
+    <origin xyz="0 0.0819 0" rpy="1.57079633 3.14159265 3.14159265"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-6.28319" upper="6.28319" velocity="6.28319" effort="12"/>
+    <limit lower="-6.28318531" upper="6.28318531" velocity="6.28319" effort="12"/>
     <dynamics damping="0.1"/>
   </joint>
   <transmission name="shoulder_pan_joint_transmission"><type>transmission_interface/SimpleTransmission</type><joint name="shoulder_pan_joint"><hardwareInterface>PositionJointInterface</hardwareInterface></joint><actuator name="shoulder_pan_joint_motor"><drake:rotor_inertia value="1e-05"/><drake:gear_ratio value="100"/><mechanicalReduction>1</mechanicalReduction></actuator></transmission>
@@ -144,6 +144,6 @@
     <drake:member link="wrist_3_link"/>
     <drake:ignored_collision_filter_group name="ur3_links"/>
   </drake:collision_filter_group>
-  <frame name="flange" link="wrist_3_link" xyz="0 0 0" rpy="0 -1.5708 -1.5708"/>
+  <frame name="flange" link="wrist_3_link" xyz="0 0 0" rpy="0 -1.57079633 -1.57079633"/>
   <frame name="tool0" link="wrist_3_link" xyz="0 0 0" rpy="0 0 0"/>
 </robot>

@@ -1,0 +1,139 @@
+"""Per-arm control plants and inverse kinematics for top-down grasps.
+
+A control plant holds one arm welded at its base pose, without gripper joints or objects, and a
+`grasp_frame` fixed where the station's gripper has its fingertip centre. Differential IK and
+reachability checks run on it, never on the simulation plant.
+"""
+
+import dataclasses as dc
+import functools
+import math
+
+import numpy as np
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.multibody.inverse_kinematics import InverseKinematics
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import FixedOffsetFrame, Frame, ModelInstanceIndex
+from pydrake.solvers import Solve
+
+from rearrange_drake.robots import ARM_KINDS, ArmKind
+
+
+@dc.dataclass
+class ArmModel:
+    name: str
+    kind: ArmKind
+    plant: MultibodyPlant
+    model: ModelInstanceIndex
+    grasp_frame: Frame
+    X_WB: RigidTransform
+    home: np.ndarray
+
+    @property
+    def lower(self) -> np.ndarray:
+        return self.plant.GetPositionLowerLimits()
+
+    @property
+    def upper(self) -> np.ndarray:
+        return self.plant.GetPositionUpperLimits()
+
+    def grasp_pose(self, q) -> RigidTransform:
+        context = self.plant.CreateDefaultContext()
+        self.plant.SetPositions(context, q)
+        return self.grasp_frame.CalcPoseInWorld(context)
+
+
+@functools.cache
+def mount_to_grasp() -> RigidTransform:
+    """Pose of the gripper's grasp_frame in its mount frame, read from the gripper model."""
+    from rearrange_drake.station import GRIPPER_URL, new_parser
+    plant = MultibodyPlant(0.0)
+    gripper = new_parser(plant).AddModels(url=GRIPPER_URL)[0]
+    plant.Finalize()
+    context = plant.CreateDefaultContext()
+    return plant.CalcRelativeTransform(context, plant.GetFrameByName("mount", gripper),
+                                       plant.GetFrameByName("grasp_frame", gripper))
+
+
+def make_arm_model(name: str, kind: ArmKind | str, X_WB: RigidTransform,
+                   home=None) -> ArmModel:
+    from rearrange_drake.station import new_parser
+    kind = ARM_KINDS[kind] if isinstance(kind, str) else kind
+    plant = MultibodyPlant(0.0)
+    model = new_parser(plant).AddModels(url=kind.url)[0]
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(kind.base_frame, model), X_WB)
+    X_TM = RigidTransform(RollPitchYaw(*kind.gripper_rpy), [0.0, 0.0, 0.0])
+    grasp = plant.AddFrame(FixedOffsetFrame("grasp_frame", plant.GetFrameByName(kind.tool_frame,
+                                                                                  model),
+                                            X_TM @ mount_to_grasp()))
+    plant.Finalize()
+    home = np.asarray(home if home is not None and len(home) else kind.home, float)
+    return ArmModel(name, kind, plant, model, grasp, X_WB, home)
+
+
+def top_down_rotation(closing_yaw: float) -> RotationMatrix:
+    """Gripper pointing straight down, its jaws closing along the world direction `closing_yaw`.
+
+    The gripper's y axis is its closing axis, z its approach axis.
+    """
+    c, s = math.cos(closing_yaw), math.sin(closing_yaw)
+    y = np.array([c, s, 0.0])
+    z = np.array([0.0, 0.0, -1.0])
+    return RotationMatrix(np.column_stack([np.cross(y, z), y, z]))
+
+
+JOINT_MARGIN = 0.07  # rad (m for prismatic): IK stays this far inside the hard limits
+
+
+def solve_ik(arm: ArmModel, X_WG: RigidTransform, q_seed, position_tol: float = 1e-4,
+             angle_tol: float = 2e-3) -> np.ndarray | None:
+    """Joint positions putting the grasp frame at X_WG within tolerance, or None.
+
+    Joints stay JOINT_MARGIN inside their limits (TIAGo's soft limits sit 0.07 rad inside the
+    hard ones), a margin that leaves differential IK room to track.
+    """
+    ik = InverseKinematics(arm.plant)
+    world = arm.plant.world_frame()
+    p = X_WG.translation()
+    ik.AddPositionConstraint(arm.grasp_frame, [0, 0, 0], world, p - position_tol, p + position_tol)
+    ik.AddOrientationConstraint(arm.grasp_frame, RotationMatrix(), world, X_WG.rotation(),
+                                angle_tol)
+    q = ik.q()
+    prog = ik.get_mutable_prog()
+    lower, upper = arm.lower, arm.upper
+    margin = np.minimum(JOINT_MARGIN, (upper - lower) / 4)
+    prog.AddBoundingBoxConstraint(lower + margin, upper - margin, q)
+    seed = np.clip(np.asarray(q_seed, float), lower + margin, upper - margin)
+    prog.AddQuadraticErrorCost(np.eye(len(seed)) * 0.01, seed, q)
+    prog.SetInitialGuess(q, seed)
+    result = Solve(prog)
+    if not result.is_success():
+        return None
+    return result.GetSolution(q)
+
+
+IK_RESTARTS = 8  # extra seeds tried (deterministically) when the given ones fail
+
+
+def solve_top_down(arm: ArmModel, xyz, closing_yaw: float, q_seed) -> np.ndarray | None:
+    """IK for a top-down grasp, or None when the arm cannot reach it.
+
+    The jaws are symmetric, so closing_yaw and closing_yaw + pi both work: the solution nearest
+    the seed wins. SNOPT is local, so when the seed and home fail, a bounded number of
+    reproducible restarts inside the joint limits is tried.
+    """
+    q_seed = np.asarray(q_seed, float)
+    rng = np.random.default_rng(0)
+    seeds = [q_seed, arm.home] + [rng.uniform(arm.lower + JOINT_MARGIN, arm.upper - JOINT_MARGIN)
+                                  for _ in range(IK_RESTARTS)]
+    for k, seed in enumerate(seeds):
+        best = None
+        for yaw in (closing_yaw, closing_yaw + math.pi):
+            X = RigidTransform(top_down_rotation(yaw), np.asarray(xyz, float))
+            q = solve_ik(arm, X, seed)
+            if q is not None and (best is None or
+                                  np.linalg.norm(q - q_seed) < np.linalg.norm(best - q_seed)):
+                best = q
+        if best is not None:
+            return best
+    return None

@@ -1,0 +1,102 @@
+"""Each arm's gripper closes on a catalogue object and lifts it 10 cm, held by friction alone.
+
+The arm follows joint waypoints from IK on its control plant; the object is a free body in the
+simulation plant (no weld, no teleport).
+"""
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import TrajectorySource
+from pydrake.trajectories import PiecewisePolynomial
+
+from rearrange_drake.models import TABLE_HEIGHT, load_catalogue
+from rearrange_drake.planning.arm_model import make_arm_model, solve_top_down
+from rearrange_drake.planning.grasp import closing_yaw, fingertip_height, grasp_point_xy
+from rearrange_drake.scenario import scenario_from_dict
+from rearrange_drake.station import GRIPPER_OPEN, base_pose, make_station
+
+UR3 = {"kind": "ur3", "base_xyz": [0.0, -0.42, 0.75], "base_yaw_deg": 90}
+TIAGO = {"kind": "tiago", "base_xyz": [0.0, 0.62, 0.0], "base_yaw_deg": -90}
+LIFT = 0.10
+
+
+def _waypoints(arm, start_xyz, end_xyz, yaw, q_seed, n=4):
+    qs = []
+    for s in np.linspace(0, 1, n + 1)[1:]:
+        q = solve_top_down(arm, (1 - s) * np.asarray(start_xyz) + s * np.asarray(end_xyz), yaw,
+                           q_seed)
+        assert q is not None, f"IK failed at {start_xyz} -> {end_xyz}"
+        qs.append(q)
+        q_seed = q
+    return qs
+
+
+@pytest.mark.parametrize("robot,label,xy,yaw_deg", [
+    (UR3, "fork", [0.0, -0.12], 20.0),
+    (UR3, "cell phone", [0.10, -0.10], 90.0),
+    (TIAGO, "apple", [0.0, 0.12], 0.0),
+    (TIAGO, "remote", [-0.10, 0.10], 135.0),
+], ids=["ur3-fork", "ur3-cell_phone", "tiago-apple", "tiago-remote"])
+def test_gripper_lifts_object_without_slip(robot, label, xy, yaw_deg):
+    scenario = scenario_from_dict({"robots": [robot],
+                                   "objects": [{"label": label, "xy": xy, "yaw_deg": yaw_deg}]})
+    station = make_station(scenario)
+    spec = scenario.robots[0]
+    arm = make_arm_model(spec.name, spec.kind, base_pose(spec))
+    cls = load_catalogue()[label]
+    yaw = np.radians(yaw_deg)
+    gxy = grasp_point_xy(cls, xy, yaw)
+    grasp = [gxy[0], gxy[1], TABLE_HEIGHT + fingertip_height(cls)]
+    above = [gxy[0], gxy[1], grasp[2] + 0.12]
+    lifted = [gxy[0], gxy[1], grasp[2] + LIFT]
+    q_above = solve_top_down(arm, above, closing_yaw(yaw), arm.home)
+    assert q_above is not None
+    down = _waypoints(arm, above, grasp, closing_yaw(yaw), q_above)
+    up = _waypoints(arm, grasp, lifted, closing_yaw(yaw), down[-1])
+
+    # Timeline (s): home -> above (2), down (1.5), close and settle (1.2), lift (1.5), hold (0.8).
+    times = [0.0, 2.0] + list(2.0 + np.linspace(0, 1.5, len(down) + 1)[1:])
+    t_close = times[-1]
+    times += [t_close + 1.2]
+    t_lift0 = times[-1]
+    times += list(t_lift0 + np.linspace(0, 1.5, len(up) + 1)[1:])
+    t_end = times[-1] + 0.8
+    times += [t_end]
+    qs = [arm.home, q_above] + down + [down[-1]] + up + [up[-1]]
+    q_traj = PiecewisePolynomial.FirstOrderHold(times, np.array(qs).T)
+    width = PiecewisePolynomial.ZeroOrderHold([0.0, t_close, t_end + 1],
+                                              np.array([[GRIPPER_OPEN, 0.0, 0.0]]))
+
+    builder = DiagramBuilder()
+    builder.AddSystem(station.diagram)
+    q_source = builder.AddSystem(TrajectorySource(q_traj))
+    w_source = builder.AddSystem(TrajectorySource(width))
+    builder.Connect(q_source.get_output_port(), station.diagram.GetInputPort(f"{spec.name}.position"))
+    builder.Connect(w_source.get_output_port(),
+                    station.diagram.GetInputPort(f"{spec.name}.gripper_width"))
+    simulator = Simulator(builder.Build())
+    context = simulator.get_mutable_context()
+    plant = station.plant
+    plant_context = plant.GetMyContextFromRoot(context)
+    body = station.object_body(next(iter(station.objects)))
+    tip = plant.GetFrameByName("grasp_frame", station.arms[spec.name].gripper)
+
+    def object_in_tip() -> RigidTransform:
+        return tip.CalcPoseInWorld(plant_context).inverse() @ plant.EvalBodyPoseInWorld(
+            plant_context, body)
+
+    simulator.Initialize()
+    simulator.AdvanceTo(t_lift0)
+    z0 = plant.EvalBodyPoseInWorld(plant_context, body).translation()[2]
+    held0 = object_in_tip()
+    simulator.AdvanceTo(t_end)
+    z1 = plant.EvalBodyPoseInWorld(plant_context, body).translation()[2]
+    slip = np.linalg.norm((held0.inverse() @ object_in_tip()).translation())
+    jaw = station.diagram.GetOutputPort(f"{spec.name}.gripper_state").Eval(
+        station.diagram.GetMyContextFromRoot(context))[0]
+    assert z1 - z0 == pytest.approx(LIFT, abs=0.01), f"lifted {z1 - z0:.3f} m"
+    assert slip < 0.002, f"slipped {slip * 1000:.1f} mm in the gripper"
+    assert jaw == pytest.approx(cls.grasp.width, abs=0.01)  # closed on the object, not empty

@@ -1,0 +1,119 @@
+"""Scenario loading: shipped scenarios are valid; every bad input is a one-line error naming
+the file and the key; the CLI turns it into exit code 2 without a traceback."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from rearrange_drake.geometry import obbs_overlap
+from rearrange_drake.scenario import (ScenarioError, load_scenario, object_corners,
+                                      reachable_by)
+
+from conftest import SCENARIOS
+
+BASE = """
+robots:
+  - kind: ur3
+    base_xyz: [0.0, -0.42, 0.75]
+    base_yaw_deg: 90
+"""
+
+
+def test_at_least_three_shipped_scenarios():
+    names = {p.stem for p in SCENARIOS}
+    assert {"cutlery_ur3", "fruit_desk_tiago", "mixed_two_arms"} <= names
+
+
+@pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
+def test_shipped_scenario_loads(path):
+    scenario = load_scenario(path)
+    assert scenario.robots and scenario.objects
+    assert len({o.name for o in scenario.objects}) == len(scenario.objects)
+
+
+def test_robot_kinds_of_shipped_scenarios():
+    kinds = {p.stem: sorted(r.kind for r in load_scenario(p).robots) for p in SCENARIOS}
+    assert kinds["cutlery_ur3"] == ["ur3"]
+    assert kinds["fruit_desk_tiago"] == ["tiago"]
+    assert kinds["mixed_two_arms"] == ["tiago", "ur3"]
+
+
+BAD = {
+    "unknown key": (BASE + "bogus: 1\n", "bogus: unknown key"),
+    "unknown nested key": (BASE + "simulation:\n  durration: 3\n", "simulation.durration"),
+    "wrong type": (BASE + "simulation:\n  duration: soon\n", "simulation.duration: expected a number"),
+    "wrong list": (BASE + "objects:\n  - {label: fork, xy: 3}\n", "objects[0].xy: expected a list"),
+    "unknown class": (BASE + "objects:\n  - {label: teapot, xy: [0, 0]}\n",
+                      "objects[0].label: unknown object class 'teapot'"),
+    "off table": (BASE + "objects:\n  - {label: knife, xy: [0.49, 0.0]}\n",
+                  "objects[0].xy: knife at [0.49, 0.0] is off the table"),
+    "overlap": (BASE + "objects:\n  - {label: fork, xy: [0, 0]}\n  - {label: knife, xy: [0.01, 0]}\n",
+                "objects[1].xy: knife_0 overlaps objects[0] (fork_0)"),
+    "unknown robot": ("robots:\n  - kind: panda\n", "robots[0].kind: unknown robot 'panda'"),
+    "no robot": ("objects: []\n", "robots: at least one robot"),
+    "bad yaml": (BASE + "objects: [\n", "not valid YAML"),
+    "top level list": ("- 1\n", "top level must be a mapping"),
+    "crowded table": (BASE + "random_objects: {count: 60}\n", "random_objects.count: could only place"),
+}
+
+
+@pytest.mark.parametrize("case", BAD, ids=list(BAD))
+def test_bad_input_names_file_and_key(case, write_scenario):
+    text, expected = BAD[case]
+    path = write_scenario(text)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    message = str(info.value)
+    assert message.startswith(str(path)), message
+    assert expected in message
+    assert "\n" not in message
+
+
+@pytest.mark.parametrize("case", ["unknown key", "unknown class", "off table", "overlap"])
+def test_cli_exits_2_with_one_line(case, write_scenario, tmp_path):
+    path = write_scenario(BAD[case][0])
+    out = tmp_path / "out"
+    result = subprocess.run([sys.executable, "-m", "rearrange_drake", "run", str(path),
+                             "--out", str(out)], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2
+    assert "Traceback" not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert BAD[case][1] in result.stderr
+    assert not out.exists()  # nothing half-written
+
+
+def test_overrides(write_scenario):
+    path = write_scenario(BASE + "objects:\n  - {label: fork, xy: [0, 0]}\n")
+    scenario = load_scenario(path, ["simulation.duration=3.5", "objects[0].yaw_deg=45",
+                                    "robots[0].name=left"])
+    assert scenario.simulation.duration == 3.5
+    assert scenario.objects[0].yaw_deg == 45
+    assert scenario.robots[0].name == "left"
+    with pytest.raises(ScenarioError, match=r"objects\[3\]"):
+        load_scenario(path, ["objects[3].xy=[0,0]"])
+    with pytest.raises(ScenarioError, match="expected key=value"):
+        load_scenario(path, ["simulation.duration"])
+
+
+def test_random_placement_is_seeded_non_overlapping_and_reachable(write_scenario):
+    path = write_scenario(BASE + "seed: 7\nrandom_objects: {count: 6}\n")
+    a, b = load_scenario(path), load_scenario(path)
+    assert [(o.label, o.xy, o.yaw_deg) for o in a.objects] == \
+        [(o.label, o.xy, o.yaw_deg) for o in b.objects]
+    c = load_scenario(path, ["seed=8"])
+    assert [o.xy for o in c.objects] != [o.xy for o in a.objects]
+    assert len(a.objects) == 6
+    for i, o in enumerate(a.objects):
+        assert reachable_by(a, o.xy) == ["ur3"]
+        for other in a.objects[:i]:
+            assert not obbs_overlap(object_corners(o), object_corners(other), 0.019)
+    assert len({o.name for o in a.objects}) == 6
+
+
+def test_random_classes_are_respected(write_scenario):
+    path = write_scenario(BASE + "random_objects: {count: 4, classes: [fork, knife]}\n")
+    assert {o.label for o in load_scenario(path).objects} <= {"fork", "knife"}
+    with pytest.raises(ScenarioError, match=r"random_objects.classes\[1\]"):
+        load_scenario(path, ["random_objects.classes=[fork, teapot]"])
