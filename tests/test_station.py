@@ -98,8 +98,8 @@ def test_every_catalogue_object_rests_where_it_is_put():
     from rearrange_drake.models import load_catalogue
     from rearrange_drake.scenario import scenario_from_dict
     from pydrake.math import RollPitchYaw
-    objects = [{"label": name, "xy": [-0.4 + 0.2 * (k % 5), -0.22 + 0.22 * (k // 5)],
-                "yaw_deg": 10.0 * k} for k, name in enumerate(load_catalogue())]
+    objects = [{"label": name, "xy": [-0.375 + 0.25 * (k % 4), -0.22 + 0.22 * (k // 4)],
+                "yaw_deg": 5.0 * k} for k, name in enumerate(load_catalogue())]
     scenario = scenario_from_dict({"robots": [{"kind": "ur3", "base_xyz": [0, -0.42, 0.75],
                                                "base_yaw_deg": 90}], "objects": objects})
     station = make_station(scenario)
