@@ -293,7 +293,7 @@ def _sdf_inertial(mass, com, inertia) -> str:
 # Rigid-rigid pairs (objects on the table) fall back to point contact. SAP damps point contact
 # through the relaxation time; its default lets a resting phone creep ~8 mm into the table
 # over 0.5 s, 1 ms keeps that under 0.1 mm.
-POINT_STIFFNESS = 1e5  # N/m
+POINT_STIFFNESS = 2e4  # N/m
 RELAXATION_TIME = 1e-3  # s
 
 
@@ -405,6 +405,27 @@ def _part_volume(part) -> float:
     return 4 / 3 * math.pi * float(np.prod(part.size))
 
 
+FOOT_RADIUS = 1e-3  # m
+FOOT_LIFT = 1.5e-3  # resting collision shapes start this far above their feet's bottom
+
+
+def _rests_on_table(part) -> bool:
+    half = part.size[2] / 2 if part.shape == "box" else part.size[1] / 2
+    return part.shape in ("box", "cylinder") and abs(part.xyz[2] - half) < 1e-6
+
+
+def _feet(part) -> list[tuple[float, float]]:
+    """Foot centres (xy, object frame) at the corners of a resting shape's bottom face."""
+    if part.shape == "box":
+        hx, hy = part.size[0] / 2 - FOOT_RADIUS, part.size[1] / 2 - FOOT_RADIUS
+        local = [(hx, hy), (-hx, hy), (-hx, -hy), (hx, -hy)]
+    else:
+        r = part.size[0] - FOOT_RADIUS
+        local = [(r * math.cos(a), r * math.sin(a)) for a in np.arange(4) * math.pi / 2 + math.pi / 4]
+    c, s = math.cos(part.yaw), math.sin(part.yaw)
+    return [(part.xyz[0] + c * x - s * y, part.xyz[1] + s * x + c * y) for x, y in local]
+
+
 def object_sdf(spec) -> str:
     volumes = np.array([_part_volume(p) for p in spec.parts])
     masses = spec.mass * volumes / volumes.sum()
@@ -421,12 +442,28 @@ def object_sdf(spec) -> str:
                  f"{_sdf_geometry(p.shape, p.size)}</geometry><material><diffuse>{_fmt(p.rgba)}"
                  f"</diffuse></material></visual>\n")
     collisions = spec.collision_shapes or [p for p in spec.parts if p.collision]
+    feet = []
     for k, p in enumerate(collisions):
-        pose = f"{_fmt(p.xyz)} 0 0 {p.yaw:.6g}"
+        xyz, size = list(p.xyz), list(p.size)
+        if _rests_on_table(p):
+            # Rest on small spheres at the bottom corners: point contact then gives SAP several
+            # support points instead of one box-box point per pair (faster, no rocking).
+            feet += _feet(p)
+            lift = FOOT_LIFT
+            if p.shape == "box":
+                size[2] -= lift
+            else:
+                size[1] -= lift
+            xyz[2] += lift / 2
+        pose = f"{_fmt(xyz)} 0 0 {p.yaw:.6g}"
         res = 0.01 if p.shape != "box" else None
         body += (f'  <collision name="collision_{k}"><pose>{pose}</pose><geometry>'
-                 f"{_sdf_geometry(p.shape, p.size)}</geometry>{_hydro(1e7, 1.0, compliant=False, resolution=res)}"
+                 f"{_sdf_geometry(p.shape, size)}</geometry>{_hydro(1e7, 1.0, compliant=False, resolution=res)}"
                  f"</collision>\n")
+    for k, (x, y) in enumerate(feet):
+        body += (f'  <collision name="foot_{k}"><pose>{_fmt((x, y, FOOT_RADIUS))} 0 0 0</pose>'
+                 f"<geometry><sphere><radius>{FOOT_RADIUS:.6g}</radius></sphere></geometry>"
+                 f"{_hydro(0, 1.0, compliant=False, resolution=0.01)}</collision>\n")
     body += "</link>\n"
     return _sdf(spec.model_name, body)
 

@@ -1,7 +1,8 @@
 """bench station: simulated seconds per wall second of the two-arm scenario.
 
-The camera renders only on request (one capture at the start of each repeat, as perception
-would ask for), there is no Meshcat, and the arms hold home under gravity.
+The camera renders only on request: one capture (colour, depth, label) halfway through each
+repeat, as perception would ask for one. The renderer's one-off start-up (the first frame) is
+timed apart as `first_render_s`. No Meshcat; the arms hold home under gravity.
 """
 
 import statistics
@@ -36,15 +37,26 @@ def run(args) -> dict:
         hold_home(builder, station)
         simulator = Simulator(builder.Build())
         context = simulator.get_mutable_context()
+        station_context = station.diagram.GetMyContextFromRoot(context)
+
+        def capture():
+            for port in ("camera.color_image", "camera.depth_image", "camera.label_image"):
+                station.diagram.GetOutputPort(port).Eval(station_context)
+
         start = time.perf_counter()
-        station.diagram.GetOutputPort("camera.color_image").Eval(
-            station.diagram.GetMyContextFromRoot(context))
+        capture()
+        first_render = time.perf_counter() - start
         simulator.Initialize()
+        start = time.perf_counter()
+        simulator.AdvanceTo(args.duration / 2)
+        capture()
         simulator.AdvanceTo(args.duration)
         wall = time.perf_counter() - start
         cases.append({"repeat": k, "sim_s": args.duration, "wall_s": round(wall, 4),
-                      "realtime_factor": round(args.duration / wall, 4)})
+                      "realtime_factor": round(args.duration / wall, 4),
+                      "first_render_s": round(first_render, 4)})
     rtf = statistics.median(c["realtime_factor"] for c in cases)
     metrics = {"realtime_factor": rtf,
+               "first_render_s": statistics.median(c["first_render_s"] for c in cases),
                "objects": len(scenario.objects), "arms": len(scenario.robots)}
     return result("station", metrics, {"realtime_factor": target(rtf, ">=", 1.0)}, cases)
