@@ -1,0 +1,170 @@
+"""Relevant-demonstration selection by KL divergence (paper Sect. III-F.3, eq. 11, Alg. 2).
+
+1. Fit a TPGMM on every demonstration.
+2. For the new task frames, the model's world-frame Gaussians (the trial reproduction M_trial)
+   are compared, state by state and frame by frame, with each demonstration's own Gaussians:
+   the responsibility-weighted mean and covariance of demonstration m's points for state s.
+   Both are expressed in frame j's local coordinates (the trial through the new frames, the
+   demonstration through its own), so the cost
+       cost_m = sum_s sum_j KL(trial_s^(j) || demo_m,s^(j))   (eq. 11, spatial dimensions)
+   is low for a demonstration that moves, relative to its frames, the way the solution for the
+   new frames does, and high for one whose situation or motion differs (an outlier).
+3. A demonstration whose covariance is not positive definite (Cholesky fails), or that repeats
+   another one, is redundant. Costs are min-max normalised; those above the threshold are
+   irrelevant and dropped, the largest first, never more than `max_drop_fraction` of them and
+   never below `min_keep` demonstrations.
+4. Refit on the kept demonstrations and reproduce.
+
+What gets pruned are demonstrations (their frame sets), not frames.
+"""
+
+import dataclasses as dc
+import math
+
+import numpy as np
+
+from rearrange_drake.lfd.tpgmm import TPGMM
+
+
+@dc.dataclass
+class LfdConfig:
+    n_states: int = 12
+    fit_stride: int = 4  # fit on every k-th point: the path shape is unchanged, EM is k x faster
+    max_iter: int = 30
+    tol: float = 1e-4  # EM stops when the mean log-likelihood per point moves less than this
+    reg: float = 1e-8
+    reg_init: float = 1e-4
+    threshold: float = 0.6  # normalised KL above which a demonstration is irrelevant
+    max_drop_fraction: float = 0.5
+    min_keep: int = 3
+    redundancy_tol: float = 1e-6  # demonstrations this close (RMS, in data units) repeat
+
+
+def kl_gaussian(mean_f, cov_f, mean_g, cov_g) -> float:
+    """KL(f || g) of two Gaussians (eq. 11). Raises LinAlgError if cov_g is not PD."""
+    chol_g = np.linalg.cholesky(cov_g)
+    chol_f = np.linalg.cholesky(cov_f)
+    d = len(mean_f)
+    inv_g_chol_f = np.linalg.solve(chol_g, chol_f)
+    trace = float(np.sum(inv_g_chol_f ** 2))
+    diff = np.linalg.solve(chol_g, np.asarray(mean_f) - np.asarray(mean_g))
+    log_det = 2 * (np.log(np.diag(chol_g)).sum() - np.log(np.diag(chol_f)).sum())
+    return 0.5 * (log_det + trace - d + float(diff @ diff))
+
+
+@dc.dataclass
+class Selection:
+    kept: list[int]
+    irrelevant: list[int]
+    redundant: list[int]
+    costs: list[float]  # raw KL sums (nan where redundant)
+    normalised: list[float]
+
+
+def _subsample(demo, stride: int):
+    if stride <= 1:
+        return demo
+    idx = np.unique(np.r_[np.arange(0, len(demo.t), stride), len(demo.t) - 1])
+    return dc.replace(demo, t=demo.t[idx], x=demo.x[idx])
+
+
+def new_model(config: LfdConfig) -> TPGMM:
+    return TPGMM(config.n_states, reg=config.reg, reg_init=config.reg_init,
+                 max_iter=config.max_iter, tol=config.tol)
+
+
+def fit_tpgmm(demos, config: LfdConfig) -> TPGMM:
+    model = new_model(config)
+    model.fit([_subsample(d, config.fit_stride) for d in demos])
+    return model
+
+
+def _redundant_indices(demos, tol: float) -> set[int]:
+    redundant = set()
+    for i, a in enumerate(demos):
+        for j in range(i):
+            b = demos[j]
+            if j in redundant or a.x.shape != b.x.shape:
+                continue
+            same_path = math.sqrt(np.mean((a.x - b.x) ** 2)) < tol
+            same_frames = all(np.allclose(fa.A, fb.A, atol=tol) and np.allclose(fa.b, fb.b, atol=tol)
+                              for fa, fb in zip(a.frames, b.frames))
+            if same_path and same_frames:
+                redundant.add(i)
+    return redundant
+
+
+def demo_state_gaussians(model: TPGMM, demo, reg: float):
+    """Per state, the responsibility-weighted Gaussian of a demonstration's points in each of
+    its frames: means (P, K, D), covariances (P, K, D, D)."""
+    gamma = model.responsibilities(demo)  # (T, K)
+    weight = gamma.sum(axis=0) + 1e-12
+    means, covs = [], []
+    for frame in demo.frames:
+        local = frame.to_local(demo.data)
+        mean = gamma.T @ local / weight[:, None]
+        diff = local[None, :, :] - mean[:, None, :]
+        cov = np.einsum("nk,kna,knb->kab", gamma, diff, diff) / weight[:, None, None]
+        means.append(mean)
+        covs.append(cov + reg * np.eye(local.shape[1]))
+    return np.array(means), np.array(covs)
+
+
+def select_relevant(model: TPGMM, demos, new_frames, config: LfdConfig) -> Selection:
+    """Scores every demonstration against the new frames and splits them (steps 2-3)."""
+    sp = slice(1, None)  # spatial dimensions; time is shared
+    trial = model.mixture_in(new_frames)
+    trial_local = []  # the trial's Gaussians seen from each new frame
+    for frame in new_frames:
+        mean = frame.to_local(trial.means)
+        cov = frame.A.T @ trial.covs @ frame.A
+        trial_local.append((mean, cov))
+    redundant = _redundant_indices(demos, config.redundancy_tol)
+    costs = []
+    for m, demo in enumerate(demos):
+        if m in redundant:
+            costs.append(math.nan)
+            continue
+        means, covs = demo_state_gaussians(model, demo, config.reg_init)
+        try:
+            costs.append(sum(kl_gaussian(trial_local[j][0][s, sp], trial_local[j][1][s, sp, sp],
+                                         means[j, s, sp], covs[j, s, sp, sp])
+                             for j in range(len(new_frames)) for s in range(len(trial.priors))))
+        except np.linalg.LinAlgError:  # not positive definite: a multicollinear, redundant pair
+            redundant.add(m)
+            costs.append(math.nan)
+    valid = [m for m in range(len(demos)) if m not in redundant]
+    values = np.array([costs[m] for m in valid])
+    span = values.max() - values.min() if len(values) else 0.0
+    normalised = [math.nan] * len(demos)
+    for m, v in zip(valid, values):
+        normalised[m] = float((v - values.min()) / span) if span > 0 else 0.0
+    over = sorted((m for m in valid if normalised[m] > config.threshold),
+                  key=lambda m: -normalised[m])
+    max_drop = min(int(config.max_drop_fraction * len(valid)),
+                   max(0, len(valid) - config.min_keep))
+    irrelevant = sorted(over[:max_drop])
+    kept = [m for m in valid if m not in irrelevant]
+    return Selection(kept, irrelevant, sorted(redundant), [float(c) for c in costs], normalised)
+
+
+@dc.dataclass
+class LfdResult:
+    path: np.ndarray  # (T, d)
+    covs: np.ndarray  # (T, d, d)
+    selection: Selection | None
+
+
+def generate_path(demos, new_frames, times, config: LfdConfig | None = None,
+                  select: bool = True) -> LfdResult:
+    """Alg. 2: fit, select relevant demonstrations, refit, reproduce. `select=False` is the
+    classic TPGMM (all demonstrations)."""
+    config = config or LfdConfig()
+    model = fit_tpgmm(demos, config)
+    selection = None
+    if select:
+        selection = select_relevant(model, demos, new_frames, config)
+        if len(selection.kept) < len(demos):
+            model = fit_tpgmm([demos[m] for m in selection.kept], config)
+    path, covs = model.reproduce(new_frames, times)
+    return LfdResult(path, covs, selection)
