@@ -29,8 +29,9 @@ from rearrange_drake.lfd.tpgmm import TPGMM
 @dc.dataclass
 class LfdConfig:
     n_states: int = 12
-    fit_stride: int = 4  # fit on every k-th point: the path shape is unchanged, EM is k x faster
-    max_iter: int = 30
+    fit_points: int = 34  # fit on about this many points per demonstration (every k-th point):
+    # the learned shape barely changes, EM gets k times faster
+    max_iter: int = 15
     tol: float = 1e-4  # EM stops when the mean log-likelihood per point moves less than this
     reg: float = 1e-8
     reg_init: float = 1e-4
@@ -40,16 +41,19 @@ class LfdConfig:
     redundancy_tol: float = 1e-6  # demonstrations this close (RMS, in data units) repeat
 
 
-def kl_gaussian(mean_f, cov_f, mean_g, cov_g) -> float:
-    """KL(f || g) of two Gaussians (eq. 11). Raises LinAlgError if cov_g is not PD."""
-    chol_g = np.linalg.cholesky(cov_g)
-    chol_f = np.linalg.cholesky(cov_f)
-    d = len(mean_f)
+def kl_gaussian(mean_f, cov_f, mean_g, cov_g):
+    """KL(f || g) of Gaussians (eq. 11), batched over leading axes: means (..., d), covariances
+    (..., d, d). Raises LinAlgError where a covariance is not positive definite."""
+    mean_f, mean_g = np.asarray(mean_f, float), np.asarray(mean_g, float)
+    chol_g = np.linalg.cholesky(np.asarray(cov_g, float))
+    chol_f = np.linalg.cholesky(np.asarray(cov_f, float))
+    d = mean_f.shape[-1]
     inv_g_chol_f = np.linalg.solve(chol_g, chol_f)
-    trace = float(np.sum(inv_g_chol_f ** 2))
-    diff = np.linalg.solve(chol_g, np.asarray(mean_f) - np.asarray(mean_g))
-    log_det = 2 * (np.log(np.diag(chol_g)).sum() - np.log(np.diag(chol_f)).sum())
-    return 0.5 * (log_det + trace - d + float(diff @ diff))
+    trace = np.sum(inv_g_chol_f ** 2, axis=(-2, -1))
+    diff = np.linalg.solve(chol_g, (mean_f - mean_g)[..., None])[..., 0]
+    log_det = 2 * (np.log(np.diagonal(chol_g, axis1=-2, axis2=-1)).sum(-1)
+                   - np.log(np.diagonal(chol_f, axis1=-2, axis2=-1)).sum(-1))
+    return 0.5 * (log_det + trace - d + np.sum(diff * diff, axis=-1))
 
 
 @dc.dataclass
@@ -61,7 +65,8 @@ class Selection:
     normalised: list[float]
 
 
-def _subsample(demo, stride: int):
+def _subsample(demo, fit_points: int):
+    stride = max(1, len(demo.t) // max(1, fit_points))
     if stride <= 1:
         return demo
     idx = np.unique(np.r_[np.arange(0, len(demo.t), stride), len(demo.t) - 1])
@@ -75,7 +80,7 @@ def new_model(config: LfdConfig) -> TPGMM:
 
 def fit_tpgmm(demos, config: LfdConfig) -> TPGMM:
     model = new_model(config)
-    model.fit([_subsample(d, config.fit_stride) for d in demos])
+    model.fit([_subsample(d, config.fit_points) for d in demos])
     return model
 
 
@@ -114,11 +119,9 @@ def select_relevant(model: TPGMM, demos, new_frames, config: LfdConfig) -> Selec
     """Scores every demonstration against the new frames and splits them (steps 2-3)."""
     sp = slice(1, None)  # spatial dimensions; time is shared
     trial = model.mixture_in(new_frames)
-    trial_local = []  # the trial's Gaussians seen from each new frame
-    for frame in new_frames:
-        mean = frame.to_local(trial.means)
-        cov = frame.A.T @ trial.covs @ frame.A
-        trial_local.append((mean, cov))
+    # The trial's Gaussians seen from each new frame: (P, K, d) and (P, K, d, d).
+    trial_means = np.stack([f.to_local(trial.means)[:, sp] for f in new_frames])
+    trial_covs = np.stack([(f.A.T @ trial.covs @ f.A)[:, sp, sp] for f in new_frames])
     redundant = _redundant_indices(demos, config.redundancy_tol)
     costs = []
     for m, demo in enumerate(demos):
@@ -127,9 +130,8 @@ def select_relevant(model: TPGMM, demos, new_frames, config: LfdConfig) -> Selec
             continue
         means, covs = demo_state_gaussians(model, demo, config.reg_init)
         try:
-            costs.append(sum(kl_gaussian(trial_local[j][0][s, sp], trial_local[j][1][s, sp, sp],
-                                         means[j, s, sp], covs[j, s, sp, sp])
-                             for j in range(len(new_frames)) for s in range(len(trial.priors))))
+            costs.append(float(kl_gaussian(trial_means, trial_covs, means[:, :, sp],
+                                           covs[:, :, sp, sp]).sum()))
         except np.linalg.LinAlgError:  # not positive definite: a multicollinear, redundant pair
             redundant.add(m)
             costs.append(math.nan)
@@ -163,7 +165,9 @@ def generate_path(demos, new_frames, times, config: LfdConfig | None = None,
     model = fit_tpgmm(demos, config)
     selection = None
     if select:
-        selection = select_relevant(model, demos, new_frames, config)
+        # Score on the same thinned points the model was fitted on.
+        thinned = [_subsample(d, config.fit_points) for d in demos]
+        selection = select_relevant(model, thinned, new_frames, config)
         if len(selection.kept) < len(demos):
             model = fit_tpgmm([demos[m] for m in selection.kept], config)
     path, covs = model.reproduce(new_frames, times)

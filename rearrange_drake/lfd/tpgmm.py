@@ -152,10 +152,11 @@ class TPGMM:
         self._initialise(z, k)
         history: list[float] = []
         converged = False
+        outer = (z[:, :, :, None] * z[:, :, None, :]).reshape(n_frames, n, dim * dim)
         for it in range(self.max_iter):
             log_gamma, ll = self._e_step(z)
             history.append(ll / n)
-            self._m_step(z, np.exp(log_gamma))
+            self._m_step(z, np.exp(log_gamma), outer)
             if it + 1 >= self.min_iter and len(history) > 1 and \
                     abs(history[-1] - history[-2]) < self.tol:
                 converged = True
@@ -195,14 +196,15 @@ class TPGMM:
         norm = _logsumexp_rows(log_p)
         return log_p - norm, float(norm.sum())
 
-    def _m_step(self, z: np.ndarray, gamma: np.ndarray) -> None:
+    def _m_step(self, z: np.ndarray, gamma: np.ndarray, outer: np.ndarray) -> None:
+        """Eqs. 2-3; `outer` holds each datum's x x^T (P, N, D*D), computed once per fit."""
         n_frames, n, dim = z.shape
         weight = gamma.sum(axis=0) + 1e-300  # (K,)
         self.priors = weight / n
         for p in range(n_frames):
             means = gamma.T @ z[p] / weight[:, None]
-            # E[x x^T] - mu mu^T, weighted: avoids an (K, N, D) temporary.
-            second = np.einsum("nk,na,nb->kab", gamma, z[p], z[p], optimize=True)
+            # Weighted E[x x^T] - mu mu^T as one matrix product.
+            second = (gamma.T @ outer[p]).reshape(-1, dim, dim)
             covs = second / weight[:, None, None] - np.einsum("ka,kb->kab", means, means)
             self.means[p] = means
             self.covs[p] = 0.5 * (covs + np.transpose(covs, (0, 2, 1))) + self.reg * np.eye(dim)
