@@ -56,12 +56,15 @@ def _run(args) -> int:
 def _bench(args) -> int:
     from rearrange_drake import bench
     from rearrange_drake.scenario import ScenarioError
+    module = bench.load(args.benchmark)
     try:
-        res = bench.load(args.benchmark).run(args)
+        res = module.run(args)
     except (ScenarioError, FileNotFoundError) as e:
         print(f"rearrange-drake: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
     print(bench.format_table(res))
+    if hasattr(module, "report"):  # a benchmark's own view, e.g. beside the paper's table
+        print(module.report(res))
     if args.json:
         path = Path(args.json)
         path.parent.mkdir(parents=True, exist_ok=True)

@@ -6,9 +6,12 @@ Each returns the shape of shared/DESIGN.md:
 
 import importlib
 
-# name -> module under rearrange_drake.bench with `add_arguments(parser)` and `run(args)`.
+# name -> module with `add_arguments(parser)`, `run(args) -> result` and optionally
+# `report(result) -> str` (printed after the table).
 BENCHMARKS = {
     "station": "rearrange_drake.bench.station",
+    "lfd-tp-promp": "rearrange_drake.bench.lfd_tp_promp",
+    "lfd-random": "rearrange_drake.bench.lfd_random",
 }
 
 
