@@ -19,6 +19,15 @@ def _parser() -> argparse.ArgumentParser:
                      metavar="KEY=VALUE", help="override a scenario key, e.g. simulation.duration=4")
     run.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
+    demos = sub.add_parser("demos", help="list or add LfD demonstrations")
+    dsub = demos.add_subparsers(dest="demos_command", required=True)
+    dsub.add_parser("list", help="the datasets and how many demonstrations each holds")
+    add = dsub.add_parser("add", help="validate CSV files (t,x,y in metres, table frame) and "
+                                      "add them to a dataset")
+    add.add_argument("csv", nargs="+", help="demonstration files")
+    add.add_argument("--dataset", required=True, help="e.g. left_to_right_long")
+    add.add_argument("--into", help="datasets folder (default: the package's lfd/data)")
+
     from rearrange_drake import bench
     b = sub.add_parser("bench", help="run a benchmark, print a table, optionally write JSON")
     bsub = b.add_subparsers(dest="benchmark", required=True)
@@ -33,7 +42,25 @@ def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     if args.command == "run":
         return _run(args)
+    if args.command == "demos":
+        return _demos(args)
     return _bench(args)
+
+
+def _demos(args) -> int:
+    from rearrange_drake.lfd import datasets
+    try:
+        if args.demos_command == "list":
+            root = datasets.DATA_DIR
+            for name in datasets.dataset_names():
+                print(f"{name:22s} {len(datasets.load_dataset(name, root)):3d} demonstrations")
+            return 0
+        for path in datasets.add_demonstrations(args.csv, args.dataset, args.into):
+            print(f"added {path}")
+        return 0
+    except datasets.DatasetError as e:
+        print(f"rearrange-drake: error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
 
 
 def _run(args) -> int:

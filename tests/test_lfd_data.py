@@ -1,0 +1,161 @@
+"""Demonstration datasets: the shipped ones, the generator that wrote them, CSV input, and the
+paper's and TP-ProMP data readers (benchmark data in ../shared/data)."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from rearrange_drake.lfd import datasets
+from rearrange_drake.lfd.datasets import (DatasetError, add_demonstrations, choose_dataset,
+                                          load_dataset, read_csv)
+from rearrange_drake.lfd.demos import load_paper_demos, movement_direction
+from rearrange_drake.lfd.relevance import generate_path
+
+from conftest import SHARED
+
+PAPER_DEMOS = SHARED / "data" / "paper_demos"
+TP_PROMP = SHARED / "data" / "tp_promp"
+needs_paper = pytest.mark.skipif(not PAPER_DEMOS.exists(), reason="../shared/data not present")
+needs_tp = pytest.mark.skipif(not TP_PROMP.exists(), reason="../shared/data not present")
+
+
+@pytest.mark.parametrize("name", datasets.dataset_names())
+def test_shipped_datasets_are_oriented_and_sized(name):
+    demos = load_dataset(name)
+    direction, length = name.rsplit("_", 1)
+    assert len(demos) == 25
+    lo, hi = datasets.DISTANCES[length]
+    for d in demos:
+        assert len(d.t) == datasets.LENGTHS[length]
+        assert movement_direction(d.x[0], d.x[-1]) == direction
+        assert lo - 1e-6 <= np.linalg.norm(d.x[-1] - d.x[0]) <= hi + 1e-6
+        assert np.abs(d.x).max() < 0.5  # metres on the table, not normalised units
+
+
+def test_shipped_data_is_what_the_seeded_generator_writes(tmp_path):
+    datasets.write_shipped_datasets(tmp_path)
+    for name in datasets.dataset_names():
+        for ours, shipped in zip(load_dataset(name, tmp_path), load_dataset(name)):
+            np.testing.assert_allclose(ours.data, shipped.data, atol=1e-6)
+
+
+def test_choose_dataset():
+    assert choose_dataset([-0.2, 0.0], [0.2, 0.0]) == "left_to_right_long"
+    assert choose_dataset([0.2, 0.0], [0.1, 0.05]) == "right_to_left_short"
+
+
+def test_path_between_table_poses_from_shipped_data():
+    from rearrange_drake.lfd.tpgmm import TaskFrame
+    demos = load_dataset(choose_dataset([-0.25, -0.1], [0.2, 0.1]))
+    frames = [TaskFrame.planar([-0.25, -0.1], 0.3), TaskFrame.planar([0.2, 0.1], 0.5)]
+    path = generate_path(demos, frames, np.linspace(0, demos[0].t[-1], 200)).path
+    assert np.linalg.norm(path[0] - [-0.25, -0.1]) < 0.01
+    assert np.linalg.norm(path[-1] - [0.2, 0.1]) < 0.01
+
+
+def _csv(tmp_path, name, rows, header="t,x,y"):
+    path = tmp_path / name
+    path.write_text(header + "\n" + "\n".join(",".join(map(str, r)) for r in rows) + "\n")
+    return path
+
+
+def test_csv_errors_name_the_file(tmp_path):
+    good = [(0.01 * k, -0.2 + 0.004 * k, 0.0) for k in range(50)]
+    cases = {
+        "bad_header.csv": ("time,x,y", good, "header must be"),
+        "short.csv": ("t,x,y", good[:5], "at least 10 points"),
+        "nan.csv": ("t,x,y", good[:20] + [(0.5, float("nan"), 0.0)], "NaN"),
+        "time.csv": ("t,x,y", good[::-1], "must increase"),
+        "text.csv": ("t,x,y", good[:20] + [("a", "b", "c")], "numbers"),
+    }
+    for name, (header, rows, message) in cases.items():
+        with pytest.raises(DatasetError, match=message) as info:
+            read_csv(_csv(tmp_path, name, rows, header))
+        assert name in str(info.value)
+
+
+def test_add_demonstrations_is_all_or_nothing(tmp_path):
+    root = tmp_path / "data"
+    right = [(0.01 * k, -0.2 + 0.004 * k, 0.001 * k) for k in range(50)]
+    wrong_way = [(t, -x, y) for t, x, y in right]
+    ok = _csv(tmp_path, "mine.csv", right)
+    bad = _csv(tmp_path, "backwards.csv", wrong_way)
+    with pytest.raises(DatasetError, match="backwards.csv: moves right_to_left"):
+        add_demonstrations([ok, bad], "left_to_right_short", root)
+    assert not (root / "left_to_right_short").exists() or \
+        not list((root / "left_to_right_short").iterdir())
+    written = add_demonstrations([ok], "left_to_right_short", root)
+    again = add_demonstrations([ok], "left_to_right_short", root)
+    assert written[0].exists() and again[0] != written[0]  # never overwrites
+    with pytest.raises(DatasetError, match="known datasets"):
+        add_demonstrations([ok], "sideways", root)
+
+
+def test_cli_demos_add_bad_file_exit_2(tmp_path):
+    bad = _csv(tmp_path, "bad.csv", [(0, 0, 0)], header="a,b")
+    result = subprocess.run([sys.executable, "-m", "rearrange_drake", "demos", "add", str(bad),
+                             "--dataset", "left_to_right_short", "--into", str(tmp_path / "d")],
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2 and "bad.csv" in result.stderr
+    assert "Traceback" not in result.stderr
+
+
+@needs_paper
+def test_paper_demos_rebuild_proper_rotations():
+    demos = load_paper_demos(PAPER_DEMOS / "datosIzq")
+    assert len(demos) == 25 and demos[0].x.shape == (200, 2)
+    for d in demos:
+        for f in d.frames:
+            np.testing.assert_allclose(f.A.T @ f.A, np.eye(3), atol=1e-9)
+    assert np.allclose(demos[0].frames[0].b[1:], demos[0].x[0])
+
+
+@needs_tp
+def test_tp_promp_splits_recover_training_frames():
+    from rearrange_drake.lfd.tp_promp_data import load_splits
+    splits = load_splits(TP_PROMP / "sweeping.mat", 4)
+    assert len(splits) == 100
+    assert sum(s.has_copy_of_test for s in splits) == 29  # as shared/data/README.md says
+    s = splits[0]
+    assert len(s.train) == 6 and len(s.test_frames) == 4 and s.truth.shape == (23, 3)
+    # Each recovered frame maps the demo's frame coordinates exactly onto its world path.
+    import scipy.io
+    raw = scipy.io.loadmat(str(TP_PROMP / "sweeping.mat"), squeeze_me=True,
+                           struct_as_record=False)["Data"][0]
+    for m, demo in enumerate(s.train):
+        for j, frame in enumerate(demo.frames):
+            local = frame.to_local(demo.data)[:, 1:]
+            np.testing.assert_allclose(local, raw.train_traj_tp_pmp[m][:, 3 * j:3 * j + 3],
+                                       atol=1e-6)
+
+
+def _bench(tmp_path, *args):
+    path = tmp_path / "out.json"
+    result = subprocess.run([sys.executable, "-m", "rearrange_drake", "bench", *args, "--json",
+                             str(path)], capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr
+    return json.loads(path.read_text())
+
+
+@needs_tp
+def test_bench_lfd_tp_promp_small(tmp_path):
+    res = _bench(tmp_path, "lfd-tp-promp", "--splits", "3")
+    m = res["metrics"]
+    for key in ("ours_shoot_start_mm", "tpgmm_sweep_mean_mm", "promp_shoot_dtw_mm",
+                "ours_sweep_end_sd_mm"):
+        assert np.isfinite(m[key]) and m[key] > 0
+    assert m["promp_shoot_mean_mm"] > m["ours_shoot_mean_mm"]
+    assert res["targets"]["ours_shoot_mean_mm"]["value"] == 40
+
+
+@needs_paper
+def test_bench_lfd_random_small(tmp_path):
+    res = _bench(tmp_path, "lfd-random", "--pairs", "3", "--timing-repeats", "2")
+    m = res["metrics"]
+    for key in ("ours_feasible_share", "tpgmm_feasible_share", "ours_mixed_feasible_share",
+                "ours_min_feasible_share_by_distance"):
+        assert 0.0 <= m[key] <= 1.0
+    assert m["fit_reproduce_ms_median"] > 0 and m["tpgmm_fit_reproduce_ms_median"] > 0
