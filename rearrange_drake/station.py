@@ -39,6 +39,7 @@ from pydrake.systems.sensors import CameraConfig, RgbdSensor
 from rearrange_drake.models import PACKAGE_XML, TABLE_HEIGHT, load_catalogue
 from rearrange_drake.robots import ARM_KINDS, ArmKind
 from rearrange_drake.scenario import Scenario
+from rearrange_drake.scene import CameraModel
 
 GRIPPER_URL = "package://rearrange_drake/grippers/parallel_gripper.sdf"
 TABLE_URL = "package://rearrange_drake/table/table.sdf"
@@ -74,6 +75,17 @@ class Station:
 
     def object_body(self, name: str):
         return self.plant.GetBodyByName("body", self.objects[name])
+
+    def camera_model(self) -> CameraModel:
+        """The camera's intrinsics and pose as perception's pure-numpy CameraModel."""
+        info = self.camera.default_color_render_camera().core().intrinsics()
+        return CameraModel(info.width(), info.height(), info.focal_x(), info.focal_y(),
+                           info.center_x(), info.center_y(), self.X_WC.GetAsMatrix4())
+
+    def label_classes(self) -> dict[int, str]:
+        """Render label -> catalogue class for every object (labels are body indices)."""
+        return {int(self.object_body(name).index()): label
+                for name, label in self.object_labels.items()}
 
 
 def new_parser(plant: MultibodyPlant) -> Parser:

@@ -1,0 +1,45 @@
+"""One frame in, one SceneObservation out: table, segmentation, per-object features."""
+
+import numpy as np
+
+from rearrange_drake.models import load_catalogue
+from rearrange_drake.perception.features import observe_object
+from rearrange_drake.perception.segmenters import GroundTruthSegmenter
+from rearrange_drake.perception.table import find_table
+from rearrange_drake.perception.templates import templates
+from rearrange_drake.scene import CameraModel, SceneObservation
+
+BACKENDS = ("geometric", "ground_truth", "yolo")
+
+
+def observe(rgb: np.ndarray, depth: np.ndarray, camera: CameraModel, segmenter,
+            label_image: np.ndarray | None = None, capture_id: int = 0, time: float = 0.0,
+            keep_masks: bool = True) -> SceneObservation:
+    """Segments a registered RGB-D frame and measures every object in the world frame.
+
+    An empty table gives an empty observation; a frame without a table raises PerceptionError.
+    """
+    rgb = np.ascontiguousarray(rgb[..., :3])
+    depth = depth[..., 0] if depth.ndim == 3 else depth
+    view = find_table(depth, camera)
+    if isinstance(segmenter, GroundTruthSegmenter):
+        if label_image is None:
+            raise ValueError("the ground_truth backend needs the label image")
+        detections = segmenter.segment(label_image, view)
+    else:
+        detections = segmenter.segment(rgb, view)
+    catalogue, tmpl = load_catalogue(), templates()
+    objects = []
+    for k, det in enumerate(sorted(detections, key=lambda d: _first_pixel(d.mask))):
+        objects.append(observe_object(det.mask, rgb, view, camera, catalogue[det.label],
+                                      tmpl[det.label], k, det.score, keep_masks))
+    centre = camera.X_WC[:2, 3]
+    return SceneObservation(tuple(objects), capture_id, time, camera,
+                            view.table_height_at(*centre), rgb)
+
+
+def _first_pixel(mask: np.ndarray) -> tuple[int, int]:
+    """Detection order as YOLO would list them: top to bottom, left to right."""
+    import cv2
+    x, y, _, _ = cv2.boundingRect(mask.astype(np.uint8))
+    return y, x

@@ -1,0 +1,122 @@
+"""The table plane from depth, and what stands above it.
+
+Works on any registered RGB-D frame from a camera looking down at a table: every pixel is
+deprojected into the world; the table is the dominant horizontal plane; objects are what stands
+between MIN_HEIGHT and MAX_HEIGHT above it, inside the table's outline.
+"""
+
+import dataclasses as dc
+
+import cv2
+import numpy as np
+
+from rearrange_drake.scene import CameraModel
+
+MIN_HEIGHT = 0.0015  # m: cutlery tines stand 4 mm tall
+MAX_HEIGHT = 0.15  # m: taller things over the table (an arm passing) are not objects
+PLANE_BAND = 0.003  # m: table inliers lie this close to the plane
+MIN_TABLE_SHARE = 0.15  # of the image's valid pixels
+
+
+class PerceptionError(ValueError):
+    """A frame perception cannot work with (the table is not in view, say)."""
+
+
+@dc.dataclass
+class TableView:
+    points: np.ndarray  # (H, W, 3) world points (nan where depth is invalid)
+    height: np.ndarray  # (H, W) height above the table plane (nan where invalid)
+    table_mask: np.ndarray  # (H, W) bool: the table's outline, objects included
+    foreground: np.ndarray  # (H, W) bool: object pixels
+    plane: np.ndarray  # (a, b, c): table z = a x + b y + c
+
+    def pixels(self, mask: np.ndarray, *images: np.ndarray):
+        """World points, heights and the given images' values under a mask; indexes only the
+        mask's bounding box (a full-image boolean index per object costs milliseconds)."""
+        x, y, w, h = cv2.boundingRect(mask.astype(np.uint8))
+        crop = mask[y:y + h, x:x + w]
+        out = [self.points[y:y + h, x:x + w][crop], self.height[y:y + h, x:x + w][crop]]
+        return out + [im[y:y + h, x:x + w][crop] for im in images]
+
+    def table_height_at(self, x: float, y: float) -> float:
+        a, b, c = self.plane
+        return float(a * x + b * y + c)
+
+
+# Where pixel (u, v) of a rendered image samples the scene, relative to the intrinsics' principal
+# point. Drake reports c = size/2 - 0.5 (pixel centres at integer indices), but VTK's images
+# land half a pixel further: measured here as a consistent -0.5 px bias on every object, gone
+# with this offset (tests/test_perception.py checks the bias stays under 0.3 mm).
+PIXEL_CENTRE_OFFSET = 0.5
+
+
+def _rays(camera: CameraModel) -> np.ndarray:
+    """Per pixel, the world displacement per metre of depth (H, W, 3); cached per camera."""
+    key = (camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy,
+           camera.X_WC.tobytes())
+    if key not in _RAY_CACHE:
+        v, u = np.mgrid[0:camera.height, 0:camera.width] + PIXEL_CENTRE_OFFSET
+        p_c = np.stack([(u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy,
+                        np.ones(u.shape)], axis=-1)
+        _RAY_CACHE.clear()  # one camera at a time is the common case
+        _RAY_CACHE[key] = (p_c @ camera.X_WC[:3, :3].T).astype(np.float32)
+    return _RAY_CACHE[key]
+
+
+_RAY_CACHE: dict = {}
+
+
+def deproject_image(depth: np.ndarray, camera: CameraModel) -> np.ndarray:
+    if depth.shape != (camera.height, camera.width):
+        raise PerceptionError(f"depth image is {depth.shape[1]}x{depth.shape[0]}, the camera "
+                              f"{camera.width}x{camera.height}")
+    d = np.where(np.isfinite(depth) & (depth > 0), depth, np.nan)
+    return _rays(camera) * d[..., None].astype(np.float32) + camera.X_WC[:3, 3].astype(np.float32)
+
+
+def find_table(depth: np.ndarray, camera: CameraModel) -> TableView:
+    """Fits the table plane and segments the foreground, or raises PerceptionError."""
+    if depth.ndim == 3:
+        depth = depth[..., 0]
+    points = deproject_image(depth.astype(np.float64), camera)
+    z = points[..., 2]
+    valid = np.isfinite(z)
+    if valid.sum() < 100:
+        raise PerceptionError("depth image has no valid pixels")
+    # The dominant height: a 1 mm histogram's mode, then a least-squares plane on its band.
+    zs = z[valid][::7]  # a sample is plenty for the histogram and the plane
+    bins = np.arange(zs.min(), zs.max() + 2e-3, 1e-3)
+    if len(bins) < 2:
+        bins = np.array([zs.min() - 1e-3, zs.max() + 1e-3])
+    counts, edges = np.histogram(zs, bins=bins)
+    mode = edges[np.argmax(counts)] + 5e-4
+    band = valid & (np.abs(z - mode) < PLANE_BAND)
+    if band.sum() < MIN_TABLE_SHARE * valid.sum():
+        raise PerceptionError(
+            f"no table in view: the largest horizontal surface covers "
+            f"{100 * band.sum() / valid.sum():.0f}% of the image (needs "
+            f"{100 * MIN_TABLE_SHARE:.0f}%)")
+    sample = np.flatnonzero(band.ravel())[::11]
+    flat = points.reshape(-1, 3)[sample]
+    design = np.column_stack([flat[:, 0], flat[:, 1], np.ones(len(flat))])
+    plane, *_ = np.linalg.lstsq(design, flat[:, 2], rcond=None)
+    if np.hypot(plane[0], plane[1]) > 0.1:
+        raise PerceptionError("no table in view: the dominant surface is not horizontal")
+    height = z - (plane[0] * points[..., 0] + plane[1] * points[..., 1] + plane[2])
+    inliers = (valid & (np.abs(height) < PLANE_BAND)).astype(np.uint8)
+    table_mask = _outline(inliers)
+    foreground = table_mask & valid & (height > MIN_HEIGHT) & (height < MAX_HEIGHT)
+    return TableView(points, height, table_mask, foreground, plane)
+
+
+def _outline(inliers: np.ndarray) -> np.ndarray:
+    """The filled outline of the largest table region (objects on it leave holes)."""
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(inliers, connectivity=8)
+    if n <= 1:
+        return np.zeros(inliers.shape, bool)
+    biggest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    region = (labels == biggest).astype(np.uint8)
+    contours, _ = cv2.findContours(region, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    filled = np.zeros_like(region)
+    cv2.drawContours(filled, contours, -1, 1, thickness=cv2.FILLED)
+    return filled.astype(bool)

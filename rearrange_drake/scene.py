@@ -1,0 +1,74 @@
+"""Value types that flow between the systems. No Drake imports: plain frozen dataclasses.
+
+Poses are in the world frame, metres, yaw in radians. Pixels appear only in perception's own
+fields (obb, grasp_px, mask) and stop there.
+"""
+
+import dataclasses as dc
+
+import numpy as np
+
+
+@dc.dataclass(frozen=True)
+class CameraModel:
+    """Pinhole intrinsics and the camera's world pose (4x4, X_WC; camera z looks forward)."""
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    X_WC: np.ndarray
+
+    def deproject(self, u, v, depth) -> np.ndarray:
+        """World points (..., 3) of pixels (u, v) at depth (m along the camera's z)."""
+        u, v, depth = np.asarray(u, float), np.asarray(v, float), np.asarray(depth, float)
+        p_c = np.stack([(u - self.cx) * depth / self.fx, (v - self.cy) * depth / self.fy, depth],
+                       axis=-1)
+        return p_c @ self.X_WC[:3, :3].T + self.X_WC[:3, 3]
+
+    def project(self, points_w) -> np.ndarray:
+        """Pixel coordinates (..., 2) of world points (..., 3)."""
+        p = (np.asarray(points_w, float) - self.X_WC[:3, 3]) @ self.X_WC[:3, :3]
+        return np.stack([self.fx * p[..., 0] / p[..., 2] + self.cx,
+                         self.fy * p[..., 1] / p[..., 2] + self.cy], axis=-1)
+
+
+@dc.dataclass(frozen=True)
+class OrientedBox:
+    """cv2.minAreaRect's box in pixels: centre (u, v), size (long, short), angle (deg)."""
+    center: tuple[float, float]
+    size: tuple[float, float]
+    angle: float
+
+
+@dc.dataclass(frozen=True)
+class ObjectObservation:
+    label: str  # catalogue class (COCO name)
+    instance: int  # index within this observation
+    mask: np.ndarray | None  # bool image (H, W), or None when not kept
+    obb: OrientedBox  # in the image
+    grasp_px: tuple[float, float]  # where the gripper closes, in the image
+    direction: str  # "up" | "down": the functional end points up or down the image (Alg. 1)
+    xy: tuple[float, float]  # object frame origin (its footprint's centre) in the world, m
+    z: float  # height of the grasp point above the world origin, m
+    yaw: float  # heading of the object's +x axis (towards its functional end), rad in [0, 2pi)
+    grasp_xy: tuple[float, float]  # grasp point in the world, m
+    grasp_yaw: float  # the jaws' closing direction (manipulation angle), rad
+    size: tuple[float, float]  # footprint length and width, m
+    height: float  # above the table, m
+    has_handle: bool
+    score: float  # classification confidence in [0, 1]
+
+
+@dc.dataclass(frozen=True)
+class SceneObservation:
+    objects: tuple[ObjectObservation, ...]
+    capture_id: int
+    time: float
+    camera: CameraModel
+    table_height: float  # the table plane's height under the camera's centre, m
+    image: np.ndarray | None = None  # the RGB image it came from (H, W, 3), for reports
+
+    def labels(self) -> list[str]:
+        return [o.label for o in self.objects]
