@@ -10,6 +10,7 @@ import importlib
 # `report(result) -> str` (printed after the table).
 BENCHMARKS = {
     "station": "rearrange_drake.bench.station",
+    "perception": "rearrange_drake.bench.perception",
     "lfd-tp-promp": "rearrange_drake.bench.lfd_tp_promp",
     "lfd-random": "rearrange_drake.bench.lfd_random",
 }

@@ -91,9 +91,8 @@ def render_descriptors() -> dict[str, Descriptor]:
             depth = np.array(station.diagram.GetOutputPort("camera.depth_image").Eval(context).data)
             camera = station.camera_model()
             view = find_table(depth[..., 0], camera)
-            mask = view.foreground
-            samples.setdefault(label, []).append(
-                measure(view.points[mask][:, :2], view.height[mask], rgb[..., :3][mask], label))
+            points, heights, colours = view.pixels(view.foreground, rgb[..., :3])
+            samples.setdefault(label, []).append(measure(points[:, :2], heights, colours, label))
     out = {}
     for label, ds in samples.items():
         hist = np.mean([d.as_array() for d in ds], axis=0)

@@ -75,9 +75,7 @@ def observe_object(mask: np.ndarray, rgb: np.ndarray, view: TableView, camera: C
     pts, h, rgb_pixels = view.pixels(mask, rgb)
     pts, h = pts.astype(np.float64), h.astype(np.float64)
     xy = pts[:, :2]
-    (_, _), (w, l), angle = cv2.minAreaRect(xy.astype(np.float32))
-    rect_axis = math.radians(angle if w >= l else angle + 90.0)
-    yaw, origin, _ = estimate_yaw(template, cls.symmetry, xy, h, rect_axis)
+    yaw, origin, _ = estimate_yaw(template, cls.symmetry, xy, h)
     if cls.symmetry == "full":
         # Round fruit: seen off-axis, a dome hides its far side below the equator, which biases
         # the box; its top is right above the centre whatever the view.

@@ -13,7 +13,8 @@ import itertools
 import cv2
 import numpy as np
 
-from rearrange_drake.perception.descriptors import Descriptor, classify, load_descriptors, measure
+from rearrange_drake.perception.descriptors import (Descriptor, classify, colour_histogram,
+                                                     load_descriptors, measure)
 from rearrange_drake.perception.table import TableView
 
 MIN_AREA_PX = 25  # smaller blobs are noise
@@ -22,7 +23,8 @@ MAX_DISTANCE = 12.0  # farther than this from every class: not a catalogue objec
 MAX_REGIONS = 8  # colour regions considered when splitting one blob
 MAX_PARTITIONS = 5000  # groupings tried per blob, at most
 OBJECT_PENALTY = 1.0  # added per object, so a split must explain the blob clearly better
-COLOUR_CLUSTERS = 4
+HEIGHT_STEP = 0.004  # m between neighbouring pixels: an edge between objects (or parts)
+COLOUR_STEP = 18.0  # Lab units between neighbouring pixels: a colour edge
 
 
 @dc.dataclass
@@ -64,46 +66,63 @@ class GeometricSegmenter:
 
     # ------------------------------------------------------------ splitting touching objects
 
-    def _regions(self, blob, rgb) -> list[np.ndarray]:
-        """Connected regions of similar colour inside a blob (small ones join a neighbour)."""
-        pixels = cv2.cvtColor(rgb[blob].reshape(-1, 1, 3).astype(np.uint8),
-                              cv2.COLOR_RGB2LAB)[:, 0].astype(np.float32)
-        k = min(COLOUR_CLUSTERS, len(pixels))
-        criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 20, 1.0)
-        cv2.setRNGSeed(0)
-        _, lab, _ = cv2.kmeans(pixels, k, None, criteria, 2, cv2.KMEANS_PP_CENTERS)
-        colour = np.full(blob.shape, -1, int)
-        colour[blob] = lab.ravel()
-        regions = []
-        for c in range(k):
-            n, comp = cv2.connectedComponents((colour == c).astype(np.uint8), connectivity=8)
-            regions += [comp == j for j in range(1, n)]
-        regions.sort(key=lambda r: -r.sum())
-        big = [r for r in regions if r.sum() >= MIN_AREA_PX]
-        for small in (r for r in regions if r.sum() < MIN_AREA_PX):
-            if big:  # give it to the region it touches most
-                grown = cv2.dilate(small.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
-                big[int(np.argmax([np.sum(grown & b) for b in big]))] |= small
-        while len(big) > MAX_REGIONS:  # bounded: merge the smallest into its neighbour
-            small = big.pop()
-            grown = cv2.dilate(small.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
-            big[int(np.argmax([np.sum(grown & b) for b in big]))] |= small
-        return big
+    def _regions(self, blob, rgb, view) -> list[np.ndarray]:
+        """Regions of a blob that no object straddles: the blob is cut along height steps and
+        colour steps, the uncut parts seed a watershed on the colour image that hands the cut
+        pixels back, and the smallest regions join a neighbour until at most MAX_REGIONS stay.
+        """
+        x0, y0, w, h = cv2.boundingRect(blob.astype(np.uint8))
+        x0, y0 = max(x0 - 1, 0), max(y0 - 1, 0)
+        box = (slice(y0, y0 + h + 2), slice(x0, x0 + w + 2))
+        crop = blob[box]
+        kernel = np.ones((3, 3), np.uint8)
+        height = np.where(crop, np.nan_to_num(view.height[box]), 0).astype(np.float32)
+        step = cv2.morphologyEx(height, cv2.MORPH_GRADIENT, kernel) > HEIGHT_STEP
+        colour = np.ascontiguousarray(rgb[box]).astype(np.uint8)
+        lab = cv2.cvtColor(colour, cv2.COLOR_RGB2LAB).astype(np.float32)
+        contrast = np.max([cv2.morphologyEx(lab[..., c], cv2.MORPH_GRADIENT, kernel)
+                           for c in range(3)], axis=0) > COLOUR_STEP
+        interior = (crop & ~step & ~contrast).astype(np.uint8)
+        n, seeds, stats, _ = cv2.connectedComponentsWithStats(interior, connectivity=4)
+        keep = [j for j in range(1, n) if stats[j, cv2.CC_STAT_AREA] >= MIN_AREA_PX]
+        if len(keep) < 2:
+            return []
+        keep = sorted(keep, key=lambda j: -stats[j, cv2.CC_STAT_AREA])[:MAX_REGIONS]
+        markers = np.zeros(crop.shape, np.int32)
+        markers[~crop] = 1  # outside the blob
+        for k, j in enumerate(keep):
+            markers[seeds == j] = k + 2
+        flooded = cv2.watershed(cv2.cvtColor(colour, cv2.COLOR_RGB2BGR), markers)
+        # Watershed ridges (-1) go to the seed they touch most.
+        ridge = (flooded == -1) & crop
+        if ridge.any():
+            grown = cv2.dilate(np.where(flooded > 1, flooded, 0).astype(np.float32), kernel)
+            flooded[ridge] = grown[ridge].astype(np.int32)
+        full = []
+        for k in range(len(keep)):
+            region = (flooded == k + 2) & crop
+            if region.any():
+                m = np.zeros(blob.shape, bool)
+                m[box] = region
+                full.append(m)
+        return full
 
     def _split(self, blob, rgb, view) -> list[Detection] | None:
-        regions = self._regions(blob, rgb)
+        regions = self._regions(blob, rgb, view)
         if len(regions) < 2:
             return None
-        grown = [cv2.dilate(r.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0 for r in regions]
+        kernel = np.ones((3, 3), np.uint8)
+        grown = [cv2.dilate(r.astype(np.uint8), kernel) > 0 for r in regions]
         adjacent = {(i, j) for i, j in itertools.combinations(range(len(regions)), 2)
                     if np.any(grown[i] & regions[j])}
+        stats = [_RegionStats.of(r, view, rgb) for r in regions]
         cache: dict[frozenset, tuple] = {}
 
         def group_cost(group: frozenset):
             if group not in cache:
-                mask = np.logical_or.reduce([regions[i] for i in group])
-                label, dist, score = classify(_describe(mask, view, rgb), self.descriptors)
-                cache[group] = (dist, label, score, mask)
+                label, dist, score = classify(_RegionStats.merge([stats[i] for i in group]),
+                                              self.descriptors)
+                cache[group] = (dist, label, score)
             return cache[group]
 
         best = None
@@ -117,10 +136,38 @@ class GeometricSegmenter:
             return None
         out = []
         for group in best[1]:
-            dist, label, score, mask = group_cost(group)
+            mask = np.logical_or.reduce([regions[i] for i in group])
+            label, dist, score = classify(_describe(mask, view, rgb), self.descriptors)
             if dist <= MAX_DISTANCE:
                 out.append(Detection(mask, label, score, dist))
         return out
+
+
+@dc.dataclass
+class _RegionStats:
+    """What a group's descriptor needs, additive over regions: hull points, colour counts."""
+    hull: np.ndarray  # (n, 2) metric xy of the region's convex hull
+    counts: np.ndarray  # colour histogram counts
+    height: float  # 95th percentile height
+    pixels: int
+
+    @classmethod
+    def of(cls, mask, view: TableView, rgb) -> "_RegionStats":
+        points, heights, colours = view.pixels(mask, rgb)
+        xy = points[:, :2].astype(np.float32)
+        hull = cv2.convexHull(xy).reshape(-1, 2)
+        return cls(hull, colour_histogram(colours) * len(colours),
+                   float(np.percentile(heights, 95)), len(colours))
+
+    @staticmethod
+    def merge(stats) -> Descriptor:
+        hull = np.concatenate([s.hull for s in stats]).astype(np.float32)
+        (_, _), (a, b), _ = cv2.minAreaRect(hull)
+        counts = sum(s.counts for s in stats)
+        # The group's height: its tallest region's, unless that region is a sliver.
+        height = max(s.height for s in stats if s.pixels >= 0.1 * max(t.pixels for t in stats))
+        return Descriptor("", float(max(a, b)), float(min(a, b)), height,
+                          (counts / max(counts.sum(), 1.0)).tolist())
 
 
 def _connected_partitions(n: int, adjacent: set):

@@ -24,19 +24,29 @@ class PerceptionError(ValueError):
 
 @dc.dataclass
 class TableView:
-    points: np.ndarray  # (H, W, 3) world points (nan where depth is invalid)
+    depth: np.ndarray  # (H, W) m along the camera axis, nan where invalid
+    camera: CameraModel
     height: np.ndarray  # (H, W) height above the table plane (nan where invalid)
     table_mask: np.ndarray  # (H, W) bool: the table's outline, objects included
     foreground: np.ndarray  # (H, W) bool: object pixels
     plane: np.ndarray  # (a, b, c): table z = a x + b y + c
 
     def pixels(self, mask: np.ndarray, *images: np.ndarray):
-        """World points, heights and the given images' values under a mask; indexes only the
-        mask's bounding box (a full-image boolean index per object costs milliseconds)."""
+        """World points, heights and the given images' values under a mask. Points are
+        deprojected here, for the mask's bounding box only: a whole-image deprojection or a
+        full-size boolean index per object costs milliseconds."""
         x, y, w, h = cv2.boundingRect(mask.astype(np.uint8))
-        crop = mask[y:y + h, x:x + w]
-        out = [self.points[y:y + h, x:x + w][crop], self.height[y:y + h, x:x + w][crop]]
-        return out + [im[y:y + h, x:x + w][crop] for im in images]
+        box = (slice(y, y + h), slice(x, x + w))
+        crop = mask[box]
+        points = _rays(self.camera)[box][crop] * self.depth[box][crop][:, None] + \
+            self.camera.X_WC[:3, 3]
+        out = [points, self.height[box][crop]]
+        return out + [im[box][crop] for im in images]
+
+    @property
+    def points(self) -> np.ndarray:
+        """Every pixel's world point (H, W, 3); for inspection, not for the hot path."""
+        return _rays(self.camera) * self.depth[..., None] + self.camera.X_WC[:3, 3]
 
     def table_height_at(self, x: float, y: float) -> float:
         a, b, c = self.plane
@@ -59,27 +69,24 @@ def _rays(camera: CameraModel) -> np.ndarray:
         p_c = np.stack([(u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy,
                         np.ones(u.shape)], axis=-1)
         _RAY_CACHE.clear()  # one camera at a time is the common case
-        _RAY_CACHE[key] = (p_c @ camera.X_WC[:3, :3].T).astype(np.float32)
+        _RAY_CACHE[key] = np.ascontiguousarray(p_c @ camera.X_WC[:3, :3].T, dtype=np.float32)
     return _RAY_CACHE[key]
 
 
 _RAY_CACHE: dict = {}
 
 
-def deproject_image(depth: np.ndarray, camera: CameraModel) -> np.ndarray:
-    if depth.shape != (camera.height, camera.width):
-        raise PerceptionError(f"depth image is {depth.shape[1]}x{depth.shape[0]}, the camera "
-                              f"{camera.width}x{camera.height}")
-    d = np.where(np.isfinite(depth) & (depth > 0), depth, np.nan)
-    return _rays(camera) * d[..., None].astype(np.float32) + camera.X_WC[:3, 3].astype(np.float32)
-
-
 def find_table(depth: np.ndarray, camera: CameraModel) -> TableView:
     """Fits the table plane and segments the foreground, or raises PerceptionError."""
     if depth.ndim == 3:
         depth = depth[..., 0]
-    points = deproject_image(depth.astype(np.float64), camera)
-    z = points[..., 2]
+    if depth.shape != (camera.height, camera.width):
+        raise PerceptionError(f"depth image is {depth.shape[1]}x{depth.shape[0]}, the camera "
+                              f"{camera.width}x{camera.height}")
+    d = np.where(np.isfinite(depth) & (depth > 0), depth, np.nan).astype(np.float32)
+    rays = _rays(camera)
+    t = camera.X_WC[:3, 3]
+    z = rays[..., 2] * d + t[2]
     valid = np.isfinite(z)
     if valid.sum() < 100:
         raise PerceptionError("depth image has no valid pixels")
@@ -96,17 +103,20 @@ def find_table(depth: np.ndarray, camera: CameraModel) -> TableView:
             f"no table in view: the largest horizontal surface covers "
             f"{100 * band.sum() / valid.sum():.0f}% of the image (needs "
             f"{100 * MIN_TABLE_SHARE:.0f}%)")
-    sample = np.flatnonzero(band.ravel())[::11]
-    flat = points.reshape(-1, 3)[sample]
-    design = np.column_stack([flat[:, 0], flat[:, 1], np.ones(len(flat))])
-    plane, *_ = np.linalg.lstsq(design, flat[:, 2], rcond=None)
+    sample = np.flatnonzero(band.ravel())[::23]
+    pts = rays.reshape(-1, 3)[sample].astype(np.float64) * d.ravel()[sample, None] + t
+    design = np.column_stack([pts[:, 0], pts[:, 1], np.ones(len(pts))])
+    plane = np.linalg.solve(design.T @ design, design.T @ pts[:, 2])  # normal equations, 3x3
     if np.hypot(plane[0], plane[1]) > 0.1:
         raise PerceptionError("no table in view: the dominant surface is not horizontal")
-    height = z - (plane[0] * points[..., 0] + plane[1] * points[..., 1] + plane[2])
+    # height = z - (a x + b y + c), with x, y, z linear in depth along each pixel's ray.
+    a, b, c = plane
+    height = d * (rays[..., 2] - a * rays[..., 0] - b * rays[..., 1]) + \
+        (t[2] - a * t[0] - b * t[1] - c)
     inliers = (valid & (np.abs(height) < PLANE_BAND)).astype(np.uint8)
     table_mask = _outline(inliers)
     foreground = table_mask & valid & (height > MIN_HEIGHT) & (height < MAX_HEIGHT)
-    return TableView(points, height, table_mask, foreground, plane)
+    return TableView(d, camera, height, table_mask, foreground, plane)
 
 
 def _outline(inliers: np.ndarray) -> np.ndarray:

@@ -16,8 +16,9 @@ from rearrange_drake.geometry import rotation_2d
 from rearrange_drake.models import ObjectClass, Part, load_catalogue
 
 RESOLUTION = 0.001  # m per template cell
-COARSE_STEP_DEG = 5.0  # whole-circle yaw search for round-ish footprints
-SEARCH_POINTS = 500  # points scored per candidate yaw
+COARSE_STEP_DEG = 10.0  # whole-circle yaw search for round-ish footprints
+SEARCH_POINTS = 400  # points scored per candidate yaw
+RESIDUAL_CAP = 0.008  # m
 
 
 def part_top_height(part: Part, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -43,21 +44,32 @@ class Template:
     label: str
     heights: np.ndarray  # (ny, nx) height above the table, 0 outside the footprint
     origin: tuple[float, float]  # object-frame (x, y) of cell [0, 0]
-    rect_angle: float  # the footprint's min-area-rectangle long axis in the object frame (mod pi)
+    rect_angle: float  # the footprint's principal (long) axis in the object frame (mod pi)
     box_centre: tuple[float, float]  # centre of the footprint's bounding box, object frame
     length: float  # footprint extent along x and y of the object frame (m)
     width: float
     max_height: float
 
     def height_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Template height at object-frame points (0 outside the grid)."""
-        i = np.round((y - self.origin[1]) / RESOLUTION).astype(int)
-        j = np.round((x - self.origin[0]) / RESOLUTION).astype(int)
+        """Template height at object-frame points (0 outside the grid), any array shape."""
         ny, nx = self.heights.shape
+        i = np.floor((y - self.origin[1]) * (1 / RESOLUTION) + 0.5).astype(np.intp)
+        j = np.floor((x - self.origin[0]) * (1 / RESOLUTION) + 0.5).astype(np.intp)
         ok = (i >= 0) & (i < ny) & (j >= 0) & (j < nx)
-        out = np.zeros(x.shape)
-        out[ok] = self.heights[i[ok], j[ok]]
-        return out
+        return np.where(ok, self._padded_lookup(np.where(ok, i, 0), np.where(ok, j, 0)), 0.0)
+
+    def _padded_lookup(self, i, j):
+        return self.heights[i, j]
+
+
+def principal_axis(xy: np.ndarray) -> float:
+    """Angle (mod pi) of the long principal axis of a point set: stable where a min-area
+    rectangle of a symmetric shape (a spoon) can tilt by degrees."""
+    centred = xy - xy.mean(axis=0)
+    cov = centred.T @ centred
+    evals, evecs = np.linalg.eigh(cov)
+    v = evecs[:, 1]
+    return math.atan2(v[1], v[0]) % math.pi
 
 
 def is_roundish(template: Template) -> bool:
@@ -76,9 +88,7 @@ def make_template(cls: ObjectClass) -> Template:
                             neginf=0.0)
     heights = np.maximum(heights, 0.0)
     inside = heights > 0
-    pts = np.column_stack([x[inside], y[inside]]).astype(np.float32)
-    (_, _), (w, h), angle = cv2.minAreaRect(pts)
-    rect_angle = math.radians(angle if w >= h else angle + 90.0) % math.pi
+    rect_angle = principal_axis(np.column_stack([x[inside], y[inside]]))
     box_centre = ((x[inside].min() + x[inside].max()) / 2, (y[inside].min() + y[inside].max()) / 2)
     return Template(cls.name, heights, (float(axis[0]), float(axis[0])), rect_angle,
                     (float(box_centre[0]), float(box_centre[1])), length, width,
@@ -102,15 +112,22 @@ def fit_pose(template: Template, xy: np.ndarray, h: np.ndarray, yaw: float):
     lo, hi = local.min(axis=0), local.max(axis=0)
     origin_local = (lo + hi) / 2 - np.asarray(template.box_centre)
     pts = local - origin_local
-    cost = float(np.mean(np.abs(template.height_at(pts[:, 0], pts[:, 1]) - h)))
+    residual = np.abs(template.height_at(pts[:, 0], pts[:, 1]) - h)
+    # Truncated: a tall object's side walls, seen in perspective, must not outvote its top.
+    cost = float(np.mean(np.minimum(residual, RESIDUAL_CAP)))
     return rotation_2d(yaw) @ origin_local, cost
 
 
-def estimate_yaw(template: Template, symmetry: str, xy: np.ndarray, h: np.ndarray,
-                 rect_axis: float, refine_deg: float = 2.0, step_deg: float = 0.25):
-    """Heading of the object's +x axis from its points: the min-area rectangle's axis, turned by
-    the class's rectangle offset, the end chosen by matching the template's heights, then
-    refined on a bounded grid. Returns (yaw in [0, 2pi), origin xy, cost).
+# Coarse-to-fine yaw refinement around the best candidate: (half range, step) in degrees.
+REFINE_LEVELS = ((2.0, 1.0), (0.75, 0.25), (0.2, 0.05))
+ROUNDISH_LEVELS = ((6.0, 2.0),) + REFINE_LEVELS
+
+
+def estimate_yaw(template: Template, symmetry: str, xy: np.ndarray, h: np.ndarray):
+    """Heading of the object's +x axis from its points: their principal axis, turned by the
+    class's own, the end chosen by matching the template's heights, then refined coarse to
+    fine (bounded). Round-ish footprints start from a whole-circle search instead. Returns
+    (yaw in [0, 2pi), origin xy, cost).
 
     The search scores a fixed subsample of the points (with the extreme ones kept, since the
     bounding box needs them); the final pose is scored on all of them."""
@@ -119,24 +136,57 @@ def estimate_yaw(template: Template, symmetry: str, xy: np.ndarray, h: np.ndarra
         keep = np.unique(np.r_[np.linspace(0, len(xy) - 1, SEARCH_POINTS).astype(int),
                                np.argmin(xy, axis=0), np.argmax(xy, axis=0)])
         xy, h = xy[keep], h[keep]
-    base = rect_axis - template.rect_angle
-    candidates = [base] if symmetry != "none" else [base, base + math.pi]
-    if symmetry == "none" and is_roundish(template):
-        candidates += list(np.radians(np.arange(0.0, 360.0, COARSE_STEP_DEG)))
-    best = None
-    for c in candidates:
-        origin, cost = fit_pose(template, xy, h, c)
-        if best is None or cost < best[2]:
-            best = (c, origin, cost)
     if symmetry == "full":
         origin, cost = fit_pose(template, full_xy, full_h, 0.0)
         return 0.0, origin, cost
-    centre = best[0]
-    if symmetry == "none" and is_roundish(template):
-        refine_deg = max(refine_deg, COARSE_STEP_DEG / 2)
-    for d in np.radians(np.arange(-refine_deg, refine_deg + 1e-9, step_deg)):
-        origin, cost = fit_pose(template, xy, h, centre + d)
-        if cost < best[2] - 1e-12:
-            best = (centre + d, origin, cost)
-    origin, cost = fit_pose(template, full_xy, full_h, best[0])
-    return best[0] % (2 * math.pi), origin, cost
+    roundish = symmetry == "none" and is_roundish(template)
+    base = principal_axis(xy) - template.rect_angle
+    candidates = [base] if symmetry != "none" else [base, base + math.pi]
+    if roundish:
+        candidates += list(np.radians(np.arange(0.0, 360.0, COARSE_STEP_DEG)))
+    best_yaw, best_cost = None, math.inf
+    for c in candidates:
+        cost = fit_pose(template, xy, h, c)[1]
+        if cost < best_cost:
+            best_yaw, best_cost = c, cost
+    for half, step in (ROUNDISH_LEVELS if roundish else REFINE_LEVELS):
+        centre = best_yaw
+        for d in np.radians(np.arange(-half, half + 1e-9, step)):
+            cost = fit_pose(template, xy, h, centre + d)[1]
+            if cost < best_cost - 1e-12:
+                best_yaw, best_cost = centre + d, cost
+    origin, cost = fit_pose(template, full_xy, full_h, best_yaw)
+    origin, cost = _robust_origin(template, full_xy, full_h, best_yaw, origin, cost)
+    return best_yaw % (2 * math.pi), origin, cost
+
+
+def _robust_origin(template, xy, h, yaw, origin, cost, slack: float = 0.003):
+    """When the points reach farther than the template (pixels of a touching neighbour in the
+    mask) or not as far (a part lost to a neighbour, a fork's thin tines), the bounding box is
+    off: slide the template along each axis instead, to the offset that explains the heights
+    best (bounded 1-D searches, 0.5 mm steps)."""
+    rot = rotation_2d(yaw)
+    local = xy @ rot
+    extent = local.max(axis=0) - local.min(axis=0)
+    excess = extent - np.array([template.length, template.width])
+    if np.all(np.abs(excess) <= slack):
+        return origin, cost
+    if len(local) > SEARCH_POINTS:
+        keep = np.linspace(0, len(local) - 1, SEARCH_POINTS).astype(int)
+        local, h = local[keep], h[keep]
+    best_origin = origin @ rot
+    best_cost = None
+    for axis in (0, 1, 0):
+        reach = max(abs(float(excess[axis])), slack)
+        offsets = np.arange(-reach, reach + 1e-9, 5e-4)
+        trials = np.repeat(best_origin[None], len(offsets), axis=0)
+        trials[:, axis] += offsets
+        pts = local[None, :, :] - trials[:, None, :]  # (M, N, 2), all offsets at once
+        res = np.abs(template.height_at(pts[..., 0], pts[..., 1]) - h[None])
+        costs = np.minimum(res, RESIDUAL_CAP).mean(axis=1)
+        k = int(np.argmin(costs))
+        if best_cost is None or costs[k] < best_cost:
+            best_cost, best_origin = float(costs[k]), trials[k]
+    if best_cost >= cost:
+        return origin, cost
+    return rot @ best_origin, best_cost
