@@ -63,12 +63,14 @@ class ObjectObservation:
 
 @dc.dataclass(frozen=True)
 class SceneObservation:
+    """What one capture saw. capture_id 0 with no objects means nothing was captured yet."""
     objects: tuple[ObjectObservation, ...]
     capture_id: int
     time: float
     camera: CameraModel
     table_height: float  # the table plane's height under the camera's centre, m
     image: np.ndarray | None = None  # the RGB image it came from (H, W, 3), for reports
+    error: str = ""  # why perception could not read this frame (then objects is empty)
 
     def labels(self) -> list[str]:
         return [o.label for o in self.objects]

@@ -56,7 +56,7 @@ class TableView:
 # Where pixel (u, v) of a rendered image samples the scene, relative to the intrinsics' principal
 # point. Drake reports c = size/2 - 0.5 (pixel centres at integer indices), but VTK's images
 # land half a pixel further: measured here as a consistent -0.5 px bias on every object, gone
-# with this offset (tests/test_perception.py checks the bias stays under 0.3 mm).
+# with this offset (tests/test_perception.py checks the mean bias stays under 0.5 mm).
 PIXEL_CENTRE_OFFSET = 0.5
 
 

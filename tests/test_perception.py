@@ -1,0 +1,186 @@
+"""Perception on rendered frames: both backends, features, errors, and the LeafSystem."""
+
+import math
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+
+from rearrange_drake.geometry import yaw_error
+from rearrange_drake.models import load_catalogue
+from rearrange_drake.perception.features import detect_handle, direction_in_image
+from rearrange_drake.perception.observe import observe
+from rearrange_drake.perception.segmenters import GeometricSegmenter, GroundTruthSegmenter
+from rearrange_drake.perception.table import PerceptionError, find_table
+from rearrange_drake.scenario import ObjectSpec, Scenario
+from rearrange_drake.station import make_station
+from rearrange_drake.systems.perception import PerceptionSystem
+
+TABLE = [("fork", (-0.30, -0.15), 30.0), ("knife", (-0.12, -0.18), 100.0),
+         ("apple", (0.10, -0.15), 0.0), ("cup", (0.30, -0.12), 200.0),
+         ("cell phone", (-0.28, 0.15), 75.0), ("banana", (0.0, 0.12), 320.0),
+         ("mouse", (0.25, 0.15), 140.0)]
+
+
+def render(objects):
+    specs = [ObjectSpec(label=l, xy=list(xy), yaw_deg=y, name=f"o{k}")
+             for k, (l, xy, y) in enumerate(objects)]
+    station = make_station(Scenario(name="test", robots=[], objects=specs))
+    context = station.diagram.CreateDefaultContext()
+    port = lambda n: np.array(station.diagram.GetOutputPort(n).Eval(context).data)
+    return (station, specs, port("camera.color_image"), port("camera.depth_image"),
+            port("camera.label_image"))
+
+
+@pytest.fixture(scope="module")
+def frame():
+    return render(TABLE)
+
+
+def _check(obs, specs, pos_tol, yaw_tol_deg):
+    catalogue = load_catalogue()
+    assert sorted(obs.labels()) == sorted(s.label for s in specs)
+    for o in obs.objects:
+        truth = min((s for s in specs if s.label == o.label),
+                    key=lambda s: math.hypot(s.xy[0] - o.xy[0], s.xy[1] - o.xy[1]))
+        assert math.hypot(truth.xy[0] - o.xy[0], truth.xy[1] - o.xy[1]) < pos_tol, o.label
+        err = yaw_error(o.yaw, math.radians(truth.yaw_deg), catalogue[o.label].symmetry_period())
+        assert math.degrees(err) < yaw_tol_deg, (o.label, math.degrees(err))
+        assert 0.0 <= o.yaw < 2 * math.pi
+
+
+def test_geometric_finds_classifies_and_localises(frame):
+    station, specs, rgb, depth, _ = frame
+    obs = observe(rgb, depth, station.camera_model(), GeometricSegmenter())
+    _check(obs, specs, pos_tol=0.003, yaw_tol_deg=2.0)
+    fork = next(o for o in obs.objects if o.label == "fork")
+    assert fork.has_handle and fork.mask is not None and fork.mask.dtype == bool
+    apple = next(o for o in obs.objects if o.label == "apple")
+    assert not apple.has_handle
+    # Grasp point: on the fork's handle, 45 mm behind its centre along its heading.
+    spec = next(s for s in specs if s.label == "fork")
+    yaw = math.radians(spec.yaw_deg)
+    expected = np.array(spec.xy) - 0.045 * np.array([math.cos(yaw), math.sin(yaw)])
+    assert np.linalg.norm(np.array(fork.grasp_xy) - expected) < 0.004
+    assert fork.z == pytest.approx(0.75 + 0.012, abs=0.003)  # the handle's top, from depth
+
+
+def test_ground_truth_backend_localises(frame):
+    station, specs, rgb, depth, labels = frame
+    obs = observe(rgb, depth, station.camera_model(),
+                  GroundTruthSegmenter(station.label_classes()), labels)
+    _check(obs, specs, pos_tol=0.002, yaw_tol_deg=1.0)
+
+
+def test_no_half_pixel_bias():
+    """Rendered pixels sample at +0.5 px from Drake's principal point (table.py): without that
+    offset every object comes out ~0.9 mm off along both image axes."""
+    flat = [(label, (x, y), yaw) for k, (label, x, y, yaw) in enumerate([
+        ("book", -0.35, -0.2, 10), ("cell phone", -0.1, -0.2, 35), ("book", 0.15, -0.2, 80),
+        ("cell phone", 0.38, -0.18, 120), ("book", -0.35, 0.15, 160), ("cell phone", -0.1, 0.17, 5),
+        ("book", 0.15, 0.17, 50), ("cell phone", 0.38, 0.15, 95)])]
+    station, specs, rgb, depth, labels = render(flat)
+    obs = observe(rgb, depth, station.camera_model(),
+                  GroundTruthSegmenter(station.label_classes()), labels)
+    offsets = []
+    for o in obs.objects:
+        truth = min(specs, key=lambda s: math.hypot(s.xy[0] - o.xy[0], s.xy[1] - o.xy[1]))
+        offsets.append(np.subtract(o.xy, truth.xy))
+    assert len(offsets) == 8
+    assert np.abs(np.mean(offsets, axis=0)).max() < 5e-4  # uncorrected: 0.7-1.1 mm
+
+
+def test_touching_objects_are_split():
+    objects = [("remote", (0.0, 0.0), 0.0), ("cell phone", (0.0, 0.0575), 0.0),
+               ("knife", (0.0, -0.034), 0.0)]
+    station, specs, rgb, depth, _ = render(objects)
+    obs = observe(rgb, depth, station.camera_model(), GeometricSegmenter())
+    assert sorted(obs.labels()) == ["cell phone", "knife", "remote"]
+
+
+def test_empty_table_gives_empty_observation():
+    station, _, rgb, depth, _ = render([])
+    obs = observe(rgb, depth, station.camera_model(), GeometricSegmenter())
+    assert obs.objects == () and obs.error == ""
+    assert obs.table_height == pytest.approx(0.75, abs=1e-3)
+
+
+def test_no_table_in_view_is_a_clear_error(frame):
+    station, _, _, depth, _ = frame
+    rng = np.random.default_rng(0)
+    clutter = rng.uniform(0.3, 1.7, depth.shape[:2]).astype(np.float32)
+    with pytest.raises(PerceptionError, match="no table in view"):
+        find_table(clutter, station.camera_model())
+    with pytest.raises(PerceptionError, match="depth image is"):
+        find_table(clutter[:100], station.camera_model())
+
+
+def test_handle_detection_on_two_tone_pixels():
+    steel = np.tile([200, 200, 205], (300, 1))
+    brown = np.tile([77, 41, 20], (200, 1))
+    two_tone, labels, handle = detect_handle(np.vstack([steel, brown]), np.array([77, 41, 20]))
+    assert two_tone
+    assert np.all(labels[300:] == handle) and np.all(labels[:300] != handle)
+    one_tone, _, _ = detect_handle(np.tile([240, 20, 20], (400, 1)))
+    assert not one_tone
+
+
+def test_direction_in_image():
+    assert direction_in_image(math.radians(80)) == "up"
+    assert direction_in_image(math.radians(260)) == "down"
+
+
+def test_perception_system_captures_on_request(frame):
+    from pydrake.common.value import AbstractValue
+    from pydrake.systems.sensors import ImageDepth32F, ImageLabel16I, ImageRgba8U
+    station, specs, rgb, depth, labels = frame
+    system = PerceptionSystem(station.camera_model(), GeometricSegmenter())
+    context = system.CreateDefaultContext()
+    images = {"color_image": (ImageRgba8U, rgb), "depth_image": (ImageDepth32F, depth),
+              "label_image": (ImageLabel16I, labels)}
+    for name, (kind, data) in images.items():
+        image = kind(data.shape[1], data.shape[0])
+        image.mutable_data[:] = data
+        system.GetInputPort(name).FixValue(context, AbstractValue.Make(image))
+    system.GetInputPort("camera_pose").FixValue(context, AbstractValue.Make(station.X_WC))
+    request = system.GetInputPort("capture_request").FixValue(context, [0.0])
+    for k in range(system.num_input_ports()):  # the output reads state only: no feedthrough
+        assert not system.HasDirectFeedthrough(k, 0)
+    simulator = Simulator(system, context)
+    simulator.AdvanceTo(0.05)
+    assert system.GetOutputPort("observation").Eval(context).capture_id == 0
+    request.GetMutableData().set_value(np.array([1.0]))  # ask for a capture
+    simulator.AdvanceTo(0.1)
+    obs = system.GetOutputPort("observation").Eval(context)
+    assert obs.capture_id == 1 and len(obs.objects) == len(specs)
+    simulator.AdvanceTo(0.2)  # the counter did not rise: the latched observation stays
+    assert system.GetOutputPort("observation").Eval(context) is obs or \
+        system.GetOutputPort("observation").Eval(context).capture_id == 1
+
+
+def test_bench_perception_small(tmp_path):
+    import json
+    import subprocess
+    import sys
+    path = tmp_path / "p.json"
+    result = subprocess.run([sys.executable, "-m", "rearrange_drake", "bench", "perception",
+                             "--tables", "2", "--json", str(path)], capture_output=True,
+                            text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    res = json.loads(path.read_text())
+    for key in ("precision", "recall", "class_accuracy", "centroid_error_mm_median",
+                "yaw_error_deg_p95", "direction_accuracy", "ms_per_frame_median"):
+        assert key in res["metrics"] and key in res["targets"]
+    assert res["metrics"]["recall"] > 0.5
+
+
+@pytest.mark.slow
+def test_shipped_descriptors_match_a_fresh_render():
+    from rearrange_drake.perception.descriptors import load_descriptors, render_descriptors
+    shipped, fresh = load_descriptors(), render_descriptors()
+    assert set(shipped) == set(fresh) == set(load_catalogue())
+    for label, d in fresh.items():
+        s = shipped[label]
+        assert abs(d.length - s.length) < 1e-3 and abs(d.width - s.width) < 1e-3, label
+        assert abs(d.height - s.height) < 1e-3, label
+        assert np.abs(d.as_array() - s.as_array()).sum() < 0.05, label
