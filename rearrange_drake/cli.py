@@ -74,8 +74,17 @@ def _run(args) -> int:
     if out.exists() and not out.is_dir():
         print(f"rearrange-drake: error: --out {out}: exists and is not a folder", file=sys.stderr)
         return EXIT_BAD_INPUT
+    from rearrange_drake.perception.yolo import YoloError
     from rearrange_drake.run import Progress, run_scenario
-    report = run_scenario(scenario, out, Progress(enabled=not args.quiet))
+    if args.quiet:  # pydrake logs through Python's logging, e.g. Meshcat's "listening" line
+        import logging
+        logging.getLogger("drake").setLevel(logging.WARNING)
+    try:
+        report = run_scenario(scenario, out, Progress(enabled=not args.quiet))
+    except YoloError as e:
+        print(f"rearrange-drake: error: {scenario.source}: perception.weights: {e}",
+              file=sys.stderr)
+        return EXIT_BAD_INPUT
     print(report.summary(out))
     return 0
 

@@ -34,6 +34,7 @@ class RunReport:
     wall_time_s: float
     timings: dict[str, float]
     files: list[str] = dc.field(default_factory=list)
+    observation: dict = dc.field(default_factory=dict)  # what perception saw at t = 0
 
     @classmethod
     def from_run(cls, scenario, station, plant_context, initial_poses, sim_time, timings):
@@ -80,5 +81,11 @@ class RunReport:
                  f"(real-time factor {self.realtime_factor:.2f})"]
         lines += [f"  {r['name']} ({r['kind']}): max joint error from home "
                   f"{r['max_joint_error_from_home_rad']:.2e} rad" for r in self.robots]
+        if self.observation:
+            seen = [o["class"] for o in self.observation["objects"]]
+            lines.append(f"perception ({self.observation['backend']}): {len(seen)} object(s) "
+                         f"seen" + (f": {', '.join(seen)}" if seen else "")
+                         + (f" -- {self.observation['error']}" if self.observation["error"]
+                            else ""))
         lines.append("outputs: " + ", ".join(str(Path(out_dir) / f) for f in self.files))
         return "\n".join(lines)

@@ -52,6 +52,33 @@ def color_image_array(station: Station, station_context) -> np.ndarray:
     return np.array(image.data, copy=True)[:, :, :3]
 
 
+def perceive(station: Station, station_context):
+    """The scenario's perception backend on the station camera's current frame."""
+    from rearrange_drake.perception.observe import make_segmenter, observe
+    from rearrange_drake.perception.table import PerceptionError
+    from rearrange_drake.scene import SceneObservation
+
+    port = lambda name: np.array(station.diagram.GetOutputPort(name).Eval(station_context).data)
+    segmenter = make_segmenter(station.scenario.perception, station.label_classes())
+    camera = station.camera_model()
+    rgb = port("camera.color_image")
+    try:
+        return observe(rgb, port("camera.depth_image"), camera, segmenter,
+                       port("camera.label_image"), keep_masks=False)
+    except PerceptionError as e:
+        return SceneObservation((), 0, 0.0, camera, float("nan"), None, str(e))
+
+
+def observation_record(obs, backend: str) -> dict:
+    r = lambda v: round(float(v), 5)
+    return {"backend": backend, "error": obs.error, "table_height": r(obs.table_height),
+            "objects": [{"class": o.label, "xy": [r(o.xy[0]), r(o.xy[1])], "yaw": r(o.yaw),
+                         "size": [r(o.size[0]), r(o.size[1])], "height": r(o.height),
+                         "has_handle": o.has_handle, "direction": o.direction,
+                         "grasp_xy": [r(o.grasp_xy[0]), r(o.grasp_xy[1])], "grasp_z": r(o.z),
+                         "score": r(o.score)} for o in obs.objects]}
+
+
 def write_png(path: Path, rgb: np.ndarray) -> None:
     if not cv2.imwrite(str(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
         raise OSError(f"could not write {path}")
@@ -89,6 +116,11 @@ def run_scenario(scenario: Scenario, out_dir, progress: Progress | None = None) 
                      for name in station.objects}
     timings["render_s"] = time.perf_counter() - t
 
+    progress.stage(f"perceive ({scenario.perception.backend})")
+    t = time.perf_counter()
+    observation = perceive(station, station_context)
+    timings["perceive_s"] = time.perf_counter() - t
+
     duration = scenario.simulation.duration
     t = time.perf_counter()
     simulator.Initialize()
@@ -104,6 +136,7 @@ def run_scenario(scenario: Scenario, out_dir, progress: Progress | None = None) 
     progress.stage("write outputs")
     report = RunReport.from_run(scenario, station, plant_context, initial_poses,
                                 sim_time=context.get_time(), timings=timings)
+    report.observation = observation_record(observation, scenario.perception.backend)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=".partial-", dir=out_dir.parent))
     try:

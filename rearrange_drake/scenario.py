@@ -59,6 +59,13 @@ class CameraSpec:
 
 
 @dc.dataclass
+class PerceptionSpec:
+    backend: str = "geometric"  # geometric | ground_truth | yolo
+    weights: str = ""  # yolo: path of a YOLOv8-seg ONNX export (relative to the scenario file)
+    confidence: float = 0.5  # yolo: minimum class score
+
+
+@dc.dataclass
 class SimulationSpec:
     time_step: float = 1e-3
     duration: float = 2.0  # simulated seconds
@@ -78,6 +85,7 @@ class Scenario:
     objects: list[ObjectSpec] = dc.field(default_factory=list)
     random_objects: RandomObjects = dc.field(default_factory=RandomObjects)
     camera: CameraSpec = dc.field(default_factory=CameraSpec)
+    perception: PerceptionSpec = dc.field(default_factory=PerceptionSpec)
     simulation: SimulationSpec = dc.field(default_factory=SimulationSpec)
     outputs: OutputSpec = dc.field(default_factory=OutputSpec)
     source: str = dc.field(default="", metadata={"internal": True})  # the file it came from
@@ -264,6 +272,7 @@ def validate(scenario: Scenario) -> None:
             raise ScenarioError(f"{src}: {key}: must be positive, got {value}")
     if scenario.camera.width < 16 or scenario.camera.height < 16:
         raise ScenarioError(f"{src}: camera: width and height must be at least 16 pixels")
+    _validate_perception(scenario)
 
     catalogue = load_catalogue()
     half = (TABLE_SIZE[0] / 2, TABLE_SIZE[1] / 2)
@@ -289,6 +298,28 @@ def validate(scenario: Scenario) -> None:
                 raise ScenarioError(f"{src}: objects[{i}].xy: {a.name} overlaps objects[{j}] "
                                     f"({b.name})")
     _place_random_objects(scenario, counts)
+
+
+PERCEPTION_BACKENDS = ("geometric", "ground_truth", "yolo")
+
+
+def _validate_perception(scenario: Scenario) -> None:
+    spec, src = scenario.perception, scenario.source
+    if spec.backend not in PERCEPTION_BACKENDS:
+        raise ScenarioError(f"{src}: perception.backend: unknown backend {spec.backend!r} "
+                            f"(known: {', '.join(PERCEPTION_BACKENDS)})")
+    if spec.backend == "yolo":
+        if not spec.weights:
+            raise ScenarioError(f"{src}: perception.weights: the yolo backend needs the path "
+                                f"of a YOLOv8-seg ONNX file")
+        path = Path(spec.weights)
+        if not path.is_absolute():
+            path = Path(src).parent / path
+        if not path.is_file():
+            raise ScenarioError(f"{src}: perception.weights: {path} does not exist")
+        spec.weights = str(path)
+    if not 0.0 <= spec.confidence <= 1.0:
+        raise ScenarioError(f"{src}: perception.confidence: must lie in [0, 1]")
 
 
 def _check_unique_names(objects, src) -> None:

@@ -4,12 +4,27 @@ import numpy as np
 
 from rearrange_drake.models import load_catalogue
 from rearrange_drake.perception.features import observe_object
-from rearrange_drake.perception.segmenters import GroundTruthSegmenter
+from rearrange_drake.perception.segmenters import GeometricSegmenter, GroundTruthSegmenter
 from rearrange_drake.perception.table import find_table
 from rearrange_drake.perception.templates import templates
 from rearrange_drake.scene import CameraModel, SceneObservation
 
 BACKENDS = ("geometric", "ground_truth", "yolo")
+
+
+def make_segmenter(spec, label_classes: dict[int, str] | None = None):
+    """The segmenter a scenario's `perception` section asks for. ground_truth needs the
+    renderer's label -> class map (Station.label_classes())."""
+    if spec.backend == "geometric":
+        return GeometricSegmenter()
+    if spec.backend == "ground_truth":
+        if label_classes is None:
+            raise ValueError("the ground_truth backend needs the label -> class map")
+        return GroundTruthSegmenter(label_classes)
+    if spec.backend == "yolo":
+        from rearrange_drake.perception.yolo import YoloSegmenter
+        return YoloSegmenter(spec.weights, conf=spec.confidence)
+    raise ValueError(f"unknown perception backend {spec.backend!r}")
 
 
 def observe(rgb: np.ndarray, depth: np.ndarray, camera: CameraModel, segmenter,
