@@ -66,6 +66,27 @@ class PerceptionSpec:
 
 
 @dc.dataclass
+class ImaginationSpec:
+    backend: str = "procedural"  # procedural | diffusion
+    candidates: int = 10  # imagined scenes per imagination
+    max_extra: int = 3  # approximate matches may hold at most this many extra objects
+    prompts: str = ""  # prompt database YAML (default: the package's)
+    backgrounds: str = ""  # folder of empty-table images for inpainting (default: the package's)
+    # procedural: the share of scenes drawn with one extra object, or with one missing, as a
+    # generative model sometimes draws them (exercises selection and inpainting; 0 = never).
+    extra_object_rate: float = 0.0
+    missing_object_rate: float = 0.0
+    # diffusion: local folders of Stable Diffusion XL and the LCM-LoRA (no download).
+    model: str = ""
+    lora: str = ""
+    steps: int = 4  # inference steps of the first image
+    step_increment: int = 2  # and the growth per image of a batch (paper Fig. 8)
+    guidance: float = 1.5  # the negative prompt only acts above 1
+    image_size: int = 1024
+    device: str = "cpu"
+
+
+@dc.dataclass
 class SimulationSpec:
     time_step: float = 1e-3
     duration: float = 2.0  # simulated seconds
@@ -86,6 +107,7 @@ class Scenario:
     random_objects: RandomObjects = dc.field(default_factory=RandomObjects)
     camera: CameraSpec = dc.field(default_factory=CameraSpec)
     perception: PerceptionSpec = dc.field(default_factory=PerceptionSpec)
+    imagination: ImaginationSpec = dc.field(default_factory=ImaginationSpec)
     simulation: SimulationSpec = dc.field(default_factory=SimulationSpec)
     outputs: OutputSpec = dc.field(default_factory=OutputSpec)
     source: str = dc.field(default="", metadata={"internal": True})  # the file it came from
@@ -273,6 +295,7 @@ def validate(scenario: Scenario) -> None:
     if scenario.camera.width < 16 or scenario.camera.height < 16:
         raise ScenarioError(f"{src}: camera: width and height must be at least 16 pixels")
     _validate_perception(scenario)
+    _validate_imagination(scenario)
 
     catalogue = load_catalogue()
     half = (TABLE_SIZE[0] / 2, TABLE_SIZE[1] / 2)
@@ -320,6 +343,52 @@ def _validate_perception(scenario: Scenario) -> None:
         spec.weights = str(path)
     if not 0.0 <= spec.confidence <= 1.0:
         raise ScenarioError(f"{src}: perception.confidence: must lie in [0, 1]")
+
+
+IMAGINATION_BACKENDS = ("procedural", "diffusion")
+
+
+def _resolve(src, value: str) -> Path:
+    path = Path(value)
+    return path if path.is_absolute() else Path(src).parent / path
+
+
+def _validate_imagination(scenario: Scenario) -> None:
+    spec, src = scenario.imagination, scenario.source
+    key = "imagination"
+    if spec.backend not in IMAGINATION_BACKENDS:
+        raise ScenarioError(f"{src}: {key}.backend: unknown backend {spec.backend!r} "
+                            f"(known: {', '.join(IMAGINATION_BACKENDS)})")
+    if not 1 <= spec.candidates <= 100:
+        raise ScenarioError(f"{src}: {key}.candidates: must lie in 1..100")
+    if not 0 <= spec.max_extra <= 10:
+        raise ScenarioError(f"{src}: {key}.max_extra: must lie in 0..10")
+    for name in ("extra_object_rate", "missing_object_rate"):
+        if not 0.0 <= getattr(spec, name) <= 1.0:
+            raise ScenarioError(f"{src}: {key}.{name}: must lie in [0, 1]")
+    if spec.prompts:
+        path = _resolve(src, spec.prompts)
+        if not path.is_file():
+            raise ScenarioError(f"{src}: {key}.prompts: {path} does not exist")
+        spec.prompts = str(path)
+    if spec.backgrounds:
+        path = _resolve(src, spec.backgrounds)
+        if not path.is_dir():
+            raise ScenarioError(f"{src}: {key}.backgrounds: {path} is not a folder")
+        spec.backgrounds = str(path)
+    if spec.backend == "diffusion":
+        if not spec.model:
+            raise ScenarioError(f"{src}: {key}.model: the diffusion backend needs the local "
+                                f"folder of a Stable Diffusion XL pipeline")
+        for name in ("model", "lora"):
+            value = getattr(spec, name)
+            if value:
+                path = _resolve(src, value)
+                if not path.exists():
+                    raise ScenarioError(f"{src}: {key}.{name}: {path} does not exist")
+                setattr(spec, name, str(path))
+        if spec.steps < 1 or spec.step_increment < 0:
+            raise ScenarioError(f"{src}: {key}.steps: must be >= 1 (step_increment >= 0)")
 
 
 def _check_unique_names(objects, src) -> None:

@@ -74,3 +74,40 @@ class SceneObservation:
 
     def labels(self) -> list[str]:
         return [o.label for o in self.objects]
+
+
+@dc.dataclass(frozen=True)
+class GoalSlot:
+    label: str
+    xy: tuple[float, float]
+    yaw: float
+
+
+@dc.dataclass(frozen=True)
+class CandidateRecord:
+    """One imagined scene, as selection judged it."""
+    index: int
+    category: str  # exact | approx | invalid
+    extra: int  # objects beyond the observed ones (approx)
+    seen: tuple[str, ...]  # classes perception found in it
+    tidiness: float
+    reachable: bool
+
+
+@dc.dataclass(frozen=True)
+class GoalScene:
+    """The imagined tidy layout and which observed object goes to which slot."""
+    slots: tuple[GoalSlot, ...]
+    assignment: tuple[int, ...]  # per observed object (observation order): slot index or -1
+    capture_id: int  # the observation this assignment was made for
+    prompt: str
+    negative_prompt: str
+    candidates: tuple[CandidateRecord, ...]
+    chosen: int  # index of the chosen candidate; -1 when none was valid
+    tidiness: float
+    image: np.ndarray | None = None  # the chosen scene after inpainting
+    reason: str = ""  # why there is no goal, when chosen == -1
+
+    @property
+    def valid(self) -> bool:
+        return self.chosen >= 0

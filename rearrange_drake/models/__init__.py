@@ -41,6 +41,7 @@ class Grasp:
 
 @dc.dataclass
 class ObjectClass:
+    category: str = "other"
     mass: float = 0.1
     symmetry: str = "none"
     has_handle: bool = False

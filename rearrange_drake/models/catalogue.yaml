@@ -8,6 +8,7 @@
 # role: body | handle (a differently coloured grip, used for handle detection) | feature.
 # collision: false keeps a part visual only; `collision_shapes` replaces the visual parts'
 # collision geometry (fruit collide as flat-bottomed cylinders so that they do not roll).
+# category: groups that a tidy layout keeps together (cutlery, fruit, desk, ...).
 # symmetry: none | "180" | full -- used when measuring yaw errors.
 # grasp: where the gripper closes, in the object frame: xy (m), yaw offset of the closing
 # direction relative to the object's y axis (rad), height above the table (m) and the width
@@ -16,6 +17,7 @@
 # tools/generate_models.py turns this file into objects/<class>.sdf; tests check they agree.
 
 fork:
+  category: cutlery
   mass: 0.05
   symmetry: none
   has_handle: true
@@ -33,6 +35,7 @@ fork:
     - {role: feature, shape: box, size: [0.035, 0.004, 0.004], xyz: [0.0775, -0.0105, 0.002], rgba: [0.78, 0.78, 0.82, 1]}
 
 knife:
+  category: cutlery
   mass: 0.06
   symmetry: none
   has_handle: true
@@ -42,6 +45,7 @@ knife:
     - {role: body, shape: box, size: [0.110, 0.022, 0.004], xyz: [0.050, 0.0, 0.002], rgba: [0.80, 0.80, 0.84, 1]}
 
 spoon:
+  category: cutlery
   mass: 0.05
   symmetry: none
   has_handle: true
@@ -52,6 +56,7 @@ spoon:
     - {role: body, shape: cylinder, size: [0.022, 0.008], xyz: [0.063, 0.0, 0.004], rgba: [0.78, 0.78, 0.82, 1]}
 
 scissors:
+  category: tools
   mass: 0.08
   symmetry: none
   has_handle: true
@@ -66,6 +71,7 @@ scissors:
     - {role: feature, shape: cylinder, size: [0.008, 0.008], xyz: [-0.020, 0.0, 0.004], rgba: [0.40, 0.40, 0.42, 1]}
 
 apple:
+  category: fruit
   mass: 0.18
   symmetry: full
   has_handle: false
@@ -77,6 +83,7 @@ apple:
     - {role: feature, shape: cylinder, size: [0.003, 0.012], xyz: [0.0, 0.0, 0.074], rgba: [0.35, 0.20, 0.05, 1]}
 
 orange:
+  category: fruit
   mass: 0.15
   symmetry: full
   has_handle: false
@@ -87,6 +94,7 @@ orange:
     - {role: body, shape: ellipsoid, size: [0.037, 0.037, 0.035], xyz: [0.0, 0.0, 0.035], rgba: [1.00, 0.55, 0.00, 1]}
 
 banana:
+  category: fruit
   mass: 0.12
   symmetry: none
   has_handle: false
@@ -98,6 +106,7 @@ banana:
     - {role: feature, shape: box, size: [0.020, 0.012, 0.012], xyz: [0.085, 0.017, 0.012], yaw: -0.35, rgba: [0.40, 0.28, 0.08, 1]}
 
 cup:
+  category: tableware
   mass: 0.20
   symmetry: none
   has_handle: false
@@ -107,6 +116,7 @@ cup:
     - {role: feature, shape: box, size: [0.026, 0.010, 0.050], xyz: [0.0345, 0.0, 0.045], rgba: [0.92, 0.92, 0.96, 1]}
 
 mouse:
+  category: desk
   mass: 0.09
   symmetry: none
   has_handle: false
@@ -117,6 +127,7 @@ mouse:
     - {role: feature, shape: box, size: [0.012, 0.004, 0.004], xyz: [0.040, 0.0, 0.028], rgba: [0.10, 0.10, 0.10, 1]}
 
 remote:
+  category: desk
   mass: 0.12
   symmetry: none
   has_handle: false
@@ -127,6 +138,7 @@ remote:
     - {role: feature, shape: cylinder, size: [0.006, 0.004], xyz: [0.065, 0.0, 0.020], rgba: [0.90, 0.10, 0.10, 1]}
 
 cell phone:
+  category: desk
   mass: 0.17
   symmetry: "180"
   has_handle: false
@@ -136,6 +148,7 @@ cell phone:
     - {role: feature, shape: box, size: [0.130, 0.062, 0.001], xyz: [0.0, 0.0, 0.0105], collision: false, rgba: [0.10, 0.20, 0.35, 1]}
 
 book:
+  category: desk
   mass: 0.25
   symmetry: "180"
   has_handle: false

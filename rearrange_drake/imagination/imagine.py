@@ -1,0 +1,193 @@
+"""The imagination module (paper Sect. III-E): prompts -> candidate scenes -> selection ->
+inpainting -> goal poses matched to the objects on the table.
+
+Imaginers return `Candidate`s: an RGB image (and, when rendered, its registered depth), plus
+the layout it was drawn from when that is known (for measuring goal extraction). Selection runs
+perception on every candidate, exact matches first, then approximate ones with the fewest extra
+objects (bounded by max_extra), and among the valid ones picks the tidiest whose goals every lie
+within some arm's reach.
+"""
+
+import dataclasses as dc
+import math
+from collections import Counter
+
+import numpy as np
+
+from rearrange_drake.imagination.inpaint import load_backgrounds, remove_objects
+from rearrange_drake.imagination.layouts import Slot, propose_layout
+from rearrange_drake.imagination.matching import assign
+from rearrange_drake.imagination.prompts import load_database, make_prompts
+from rearrange_drake.imagination.tidiness import tidiness
+from rearrange_drake.perception.observe import observe
+from rearrange_drake.perception.table import PerceptionError
+from rearrange_drake.scene import (CandidateRecord, CameraModel, GoalScene, GoalSlot,
+                                   SceneObservation)
+
+
+@dc.dataclass
+class Candidate:
+    rgb: np.ndarray  # (H, W, 3) uint8
+    depth: np.ndarray | None  # (H, W) m, registered; None for generated images
+    prompt: str
+    intended: list[Slot] | None = None  # the layout it was drawn from, when known
+
+
+class ProceduralImaginer:
+    """Tidy layouts (imagination.layouts) rendered with the scene's camera model."""
+
+    def __init__(self, spec, camera_spec=None):
+        self.spec = spec
+        self.camera_spec = camera_spec
+        self._renderers: dict = {}
+
+    def _renderer(self, counts: Counter):
+        from rearrange_drake.imagination.render import LayoutRenderer
+        # One spare of every class, for scenes drawn with an extra object.
+        key = tuple(sorted((k, v + 1) for k, v in counts.items()))
+        if key not in self._renderers:
+            self._renderers = {key: LayoutRenderer(Counter(dict(key)), self.camera_spec)}
+        return self._renderers[key]
+
+    def imagine(self, labels, prompts, rng, accept=None, anchors=None) -> list[Candidate]:
+        counts = Counter(labels)
+        renderer = self._renderer(counts)
+        out = []
+        for k in range(self.spec.candidates):
+            drawn = list(labels)
+            roll = rng.random()
+            if roll < self.spec.extra_object_rate:
+                drawn.append(drawn[rng.integers(len(drawn))])
+            elif roll < self.spec.extra_object_rate + self.spec.missing_object_rate and \
+                    len(drawn) > 1:
+                drawn.pop(int(rng.integers(len(drawn))))
+            layout = propose_layout(drawn, rng, accept=accept, anchors=anchors) or []
+            rgb, depth, _ = renderer.render(layout)
+            out.append(Candidate(rgb, depth, prompts[k % len(prompts)], layout))
+        return out
+
+
+def categorize(observed_labels, seen_labels, max_extra: int) -> tuple[str, int]:
+    """Paper Table 1's categories: exact (same classes and counts), approx (all of them plus
+    1..max_extra extra objects), invalid (anything missing, or too many extras)."""
+    need, seen = Counter(observed_labels), Counter(seen_labels)
+    if seen == need:
+        return "exact", 0
+    if all(seen[c] >= n for c, n in need.items()):
+        extra = sum(seen.values()) - sum(need.values())
+        if 1 <= extra <= max_extra:
+            return "approx", extra
+    return "invalid", 0
+
+
+@dc.dataclass
+class Judged:
+    candidate: Candidate
+    record: CandidateRecord
+    observation: SceneObservation | None
+    keep: list[int]  # indices (in the candidate's observation) of the objects that are goals
+
+
+def judge(index: int, candidate: Candidate, observed, camera: CameraModel, segmenter,
+          reach, max_extra: int) -> Judged:
+    labels = [o.label for o in observed]
+    try:
+        depth = candidate.depth
+        if depth is None:  # a generated image: no depth, perception sees a flat table
+            raise PerceptionError("generated image has no depth")
+        obs = observe(candidate.rgb, depth, camera, segmenter)
+    except PerceptionError:
+        record = CandidateRecord(index, "invalid", 0, (), 0.0, False)
+        return Judged(candidate, record, None, [])
+    category, extra = categorize(labels, obs.labels(), max_extra)
+    keep = []
+    if category != "invalid":
+        # Which of the candidate's objects are goals: the assignment that moves the observed
+        # objects least; the rest are extras to paint out.
+        slots = [(o.label, o.xy, o.yaw) for o in obs.objects]
+        chosen = assign([(o.label, o.xy, o.yaw) for o in observed], slots)
+        keep = sorted(j for j in chosen if j >= 0)
+    goal_items = [(obs.objects[j].label, obs.objects[j].xy, obs.objects[j].yaw) for j in keep]
+    reachable = bool(keep) and all(reach(o.xy) for o in (obs.objects[j] for j in keep))
+    record = CandidateRecord(index, category, extra, tuple(obs.labels()),
+                             tidiness(goal_items) if goal_items else 0.0, reachable)
+    return Judged(candidate, record, obs, keep)
+
+
+def select(judged: list[Judged]) -> Judged | None:
+    """Exact first, then approx by fewest extras (a bounded loop over 1..max_extra); among a
+    tier, reachable candidates before unreachable ones, then the tidiest."""
+    tiers = [[j for j in judged if j.record.category == "exact"]]
+    extras = sorted({j.record.extra for j in judged if j.record.category == "approx"})
+    tiers += [[j for j in judged if j.record.category == "approx" and j.record.extra == e]
+              for e in extras]
+    for tier in tiers:
+        reachable = [j for j in tier if j.record.reachable]
+        if reachable:
+            return max(reachable, key=lambda j: j.record.tidiness)
+    return None
+
+
+def imagine_goal(observation: SceneObservation, imaginer, segmenter, spec, rng,
+                 reach=lambda xy: True) -> GoalScene:
+    """The whole module for one observation: a GoalScene, valid or saying why not."""
+    db = load_database(spec.prompts or None)
+    labels = observation.labels()
+    if not labels:
+        return GoalScene((), (), observation.capture_id, "", db.negative, (), -1, 0.0, None,
+                         "nothing on the table to tidy")
+    prompts = make_prompts(labels, db)
+    anchors = [tuple(np.mean([o.xy for o in observation.objects], axis=0))]
+    accept = lambda slot: reach(slot.xy)
+    candidates = imaginer.imagine(labels, prompts, rng, accept=accept, anchors=anchors)
+    judged = [judge(k, c, observation.objects, observation.camera, segmenter, reach,
+                    spec.max_extra) for k, c in enumerate(candidates)]
+    records = tuple(j.record for j in judged)
+    best = select(judged)
+    if best is None:
+        if all(c.intended == [] for c in candidates):
+            reason = "no tidy layout of these objects fits the table within the arms' reach"
+        elif any(j.record.category != "invalid" for j in judged):
+            reason = "no imagined scene holds every observed object within reach"
+        else:
+            reason = "no imagined scene holds every observed object"
+        return GoalScene((), (-1,) * len(labels), observation.capture_id, prompts[0],
+                         db.negative, records, -1, 0.0, None, reason)
+    obs = best.observation
+    slots = tuple(GoalSlot(obs.objects[j].label, obs.objects[j].xy, obs.objects[j].yaw)
+                  for j in best.keep)
+    extras = [o.mask for k, o in enumerate(obs.objects) if k not in best.keep and
+              o.mask is not None]
+    backgrounds = load_backgrounds(spec.backgrounds or None)
+    background = backgrounds[int(rng.integers(len(backgrounds)))] if backgrounds else None
+    image = remove_objects(best.candidate.rgb, extras, background)
+    assignment = tuple(assign([(o.label, o.xy, o.yaw) for o in observation.objects],
+                              [(s.label, s.xy, s.yaw) for s in slots]))
+    return GoalScene(slots, assignment, observation.capture_id, best.candidate.prompt,
+                     db.negative, records, best.record.index, best.record.tidiness, image)
+
+
+def rematch(goal: GoalScene, observation: SceneObservation) -> GoalScene:
+    """The fixed layout, with the newly observed objects assigned to its slots."""
+    assignment = tuple(assign([(o.label, o.xy, o.yaw) for o in observation.objects],
+                              [(s.label, s.xy, s.yaw) for s in goal.slots]))
+    return dc.replace(goal, assignment=assignment, capture_id=observation.capture_id)
+
+
+def goal_extraction_errors(candidate: Candidate, observation: SceneObservation,
+                           symmetry_periods) -> list[tuple[float, float]]:
+    """(position m, yaw rad) errors of the goals read back from a rendered candidate against the
+    layout it was drawn from; yaw modulo each class's symmetry."""
+    from rearrange_drake.geometry import yaw_error
+    if not candidate.intended or observation is None:
+        return []
+    intended = [(s.label, s.xy, s.yaw) for s in candidate.intended]
+    match = assign([(o.label, o.xy, o.yaw) for o in observation.objects], intended)
+    out = []
+    for o, j in zip(observation.objects, match):
+        if j < 0:
+            continue
+        s = candidate.intended[j]
+        out.append((math.hypot(o.xy[0] - s.xy[0], o.xy[1] - s.xy[1]),
+                    yaw_error(o.yaw, s.yaw, symmetry_periods[s.label])))
+    return out

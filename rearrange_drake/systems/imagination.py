@@ -1,0 +1,59 @@
+"""ImaginationSystem: imagines the tidy layout once, then only re-matches observations to it.
+
+Input: observation (SceneObservation). Output: goal (GoalScene), computed from state only.
+On the first observation with objects it imagines (expensive, once); on later observations it
+assigns the observed objects to the fixed slots, so the goal never drifts while the robot works.
+If no imagined scene is valid, the next observation tries again with the next seed.
+"""
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem
+
+from rearrange_drake.imagination.imagine import imagine_goal, rematch
+from rearrange_drake.scene import GoalScene
+
+UPDATE_PERIOD = 0.01
+
+
+def no_goal(reason: str = "nothing observed yet") -> GoalScene:
+    return GoalScene((), (), 0, "", "", (), -1, 0.0, None, reason)
+
+
+class ImaginationSystem(LeafSystem):
+    def __init__(self, imaginer, segmenter, spec, seed: int = 0, reach=lambda xy: True,
+                 period: float = UPDATE_PERIOD):
+        super().__init__()
+        self._imaginer, self._segmenter, self._spec = imaginer, segmenter, spec
+        self._seed, self._reach = seed, reach
+        self._observation = self.DeclareAbstractInputPort("observation",
+                                                          AbstractValue.Make(object()))
+        self._goal = self.DeclareAbstractState(AbstractValue.Make(no_goal()))
+        # [last capture served, imagination attempts so far]
+        self._counters = self.DeclareDiscreteState(2)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
+        self.DeclareAbstractOutputPort(
+            "goal", lambda: AbstractValue.Make(no_goal()), self._output,
+            prerequisites_of_calc={self.abstract_state_ticket(self._goal)})
+
+    def _update(self, context, state) -> None:
+        obs = self._observation.Eval(context)
+        served, attempts = context.get_discrete_state(self._counters).value()
+        if obs.capture_id <= served:
+            return
+        goal = context.get_abstract_state(self._goal).get_value()
+        counters = state.get_mutable_discrete_state(self._counters)
+        counters.SetAtIndex(0, obs.capture_id)
+        if goal.valid:
+            new = rematch(goal, obs)
+        elif obs.objects:
+            rng = np.random.default_rng([self._seed, int(attempts)])
+            new = imagine_goal(obs, self._imaginer, self._segmenter, self._spec, rng,
+                               self._reach)
+            counters.SetAtIndex(1, attempts + 1)
+        else:
+            new = no_goal(obs.error or "nothing on the table to tidy")
+        state.get_mutable_abstract_state(self._goal).set_value(new)
+
+    def _output(self, context, output) -> None:
+        output.set_value(context.get_abstract_state(self._goal).get_value())
