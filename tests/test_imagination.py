@@ -192,3 +192,20 @@ def test_imagination_system_imagines_once_then_rematches():
     again = system.GetOutputPort("goal").Eval(context)
     assert again.slots == goal.slots and again.capture_id == 2
     assert [again.slots[j].label for j in again.assignment] == [o.label for o in moved.objects]
+
+
+def test_bench_imagination_small(tmp_path):
+    import json
+    import subprocess
+    import sys
+    path = tmp_path / "i.json"
+    result = subprocess.run([sys.executable, "-m", "rearrange_drake", "bench", "imagination",
+                             "--tables", "2", "--candidates", "4", "--json", str(path)],
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    m = json.loads(path.read_text())["metrics"]
+    assert m["exact_share"] + m["approx_share"] + m["invalid_share"] == pytest.approx(1.0)
+    for key in ("valid_goal_share", "tidiness_initial_mean", "tidiness_chosen_mean",
+                "seconds_per_10_candidates_median", "goal_error_mm_median",
+                "goal_error_deg_median"):
+        assert key in m

@@ -11,6 +11,7 @@ import importlib
 BENCHMARKS = {
     "station": "rearrange_drake.bench.station",
     "perception": "rearrange_drake.bench.perception",
+    "imagination": "rearrange_drake.bench.imagination",
     "lfd-tp-promp": "rearrange_drake.bench.lfd_tp_promp",
     "lfd-random": "rearrange_drake.bench.lfd_random",
 }

@@ -40,6 +40,7 @@ class ProceduralImaginer:
         self.spec = spec
         self.camera_spec = camera_spec
         self._renderers: dict = {}
+        self.last_candidates: list[Candidate] = []  # the latest imagine() call's, for reports
 
     def _renderer(self, counts: Counter):
         from rearrange_drake.imagination.render import LayoutRenderer
@@ -64,6 +65,7 @@ class ProceduralImaginer:
             layout = propose_layout(drawn, rng, accept=accept, anchors=anchors) or []
             rgb, depth, _ = renderer.render(layout)
             out.append(Candidate(rgb, depth, prompts[k % len(prompts)], layout))
+        self.last_candidates = out
         return out
 
 

@@ -14,7 +14,7 @@ import numpy as np
 from rearrange_drake.geometry import inside_rectangle, obb_corners, obbs_overlap
 from rearrange_drake.models import TABLE_SIZE, load_catalogue
 
-STRATEGIES = ("rows", "columns", "grid")
+STRATEGIES = ("rows", "columns", "grid", "clusters")
 EDGE_MARGIN = 0.05  # m
 MAX_PLACEMENT_TRIES = 60  # anchors tried per proposal
 ELONGATED = 1.6  # length / width above which an object is laid parallel to its group
@@ -90,6 +90,8 @@ def propose_layout(labels, rng, accept=None, region=None, anchors=None) -> list[
 def _propose(labels, strategy, rng, accept, region, anchors) -> list[Slot] | None:
     half = (TABLE_SIZE[0] / 2, TABLE_SIZE[1] / 2)
     x0, x1, y0, y1 = region or (-half[0], half[0], -half[1], half[1])
+    if strategy == "clusters":
+        return _clusters(labels, rng, accept, (x0, x1, y0, y1), anchors)
     gap = float(rng.uniform(0.02, 0.05))
     group_gap = gap + float(rng.uniform(0.02, 0.05))
     flip = bool(rng.integers(2))
@@ -125,6 +127,32 @@ def _propose(labels, strategy, rng, accept, region, anchors) -> list[Slot] | Non
     return None
 
 
+def _clusters(labels, rng, accept, region, anchors) -> list[Slot] | None:
+    """Each category its own neat line, placed on its own where it fits (for tables whose
+    reachable area is split between arms)."""
+    x0, x1, y0, y1 = region
+    gap = float(rng.uniform(0.02, 0.04))
+    flip = bool(rng.integers(2))
+    placed: list[Slot] = []
+    for group in _groups(labels, rng):
+        along_x = bool(rng.integers(2))
+        heading = (math.pi / 2 if along_x else 0.0) + (math.pi if flip else 0.0)
+        items, _ = _line(group, along_x, gap, heading)
+        tries = list(anchors or [])
+        for _ in range(MAX_PLACEMENT_TRIES):
+            anchor = np.asarray(tries.pop(0) if tries else rng.uniform([x0, y0], [x1, y1]), float)
+            slots = [Slot(l, (float(anchor[0] + o[0]), float(anchor[1] + o[1])),
+                          float(yaw % (2 * math.pi))) for l, o, yaw in items]
+            if all(_fits(s, region) for s in slots) and \
+                    (accept is None or all(accept(s) for s in slots)) and \
+                    not _overlapping(placed + slots, gap=0.02):
+                placed += slots
+                break
+        else:
+            return None
+    return placed
+
+
 def _corners(slot: Slot) -> np.ndarray:
     return obb_corners(slot.xy, load_catalogue()[slot.label].footprint(), slot.yaw)
 
@@ -138,7 +166,7 @@ def _fits(slot: Slot, region) -> bool:
             and corners[:, 1].max() <= y1)
 
 
-def _overlapping(slots) -> bool:
+def _overlapping(slots, gap: float = 0.005) -> bool:
     corners = [_corners(s) for s in slots]
-    return any(obbs_overlap(corners[i], corners[j], 0.005)
+    return any(obbs_overlap(corners[i], corners[j], gap)
                for i in range(len(slots)) for j in range(i))
