@@ -1,0 +1,136 @@
+"""The order of moves (paper Sect. III-F.1, Fig. 6), made to terminate in every case.
+
+The paper's loop: take the next object of the list, put its oriented box at its goal; if it
+meets (crosses or contains, or lies inside) the box of any other object where that object
+stands now, send it to the back of the list; else the move is committed. What the paper lacks,
+added here:
+
+- every pass that commits nothing is a cycle (two objects swapping places, a ring): it is broken
+  by moving one blocked object to a free buffer spot on the table, after which its goal is
+  retried; each object is buffered at most once, so the loop ends;
+- an object already within tolerance of its goal is not moved;
+- an object that can be neither placed nor buffered is reported, with the reason, not retried.
+"""
+
+import dataclasses as dc
+import math
+
+import numpy as np
+
+from rearrange_drake.geometry import inside_rectangle, obb_corners, obbs_overlap
+
+CLEARANCE = 0.01  # m kept between footprints when checking a placement
+BUFFER_GRID = 0.03  # m between candidate buffer spots
+
+
+@dc.dataclass(frozen=True)
+class Item:
+    name: str
+    size: tuple[float, float]  # footprint length, width (m)
+    start: tuple[float, float, float]  # x, y, yaw
+    goal: tuple[float, float, float]
+
+
+@dc.dataclass(frozen=True)
+class OrderedMove:
+    name: str
+    frm: tuple[float, float, float]
+    to: tuple[float, float, float]
+    buffer: bool  # a temporary spot, to break a cycle
+
+
+@dc.dataclass
+class Order:
+    moves: list[OrderedMove]
+    unmovable: dict[str, str]  # name -> why
+    passes: int  # loop iterations used (bounded)
+
+
+def _corners(size, pose) -> np.ndarray:
+    return obb_corners(pose[:2], size, pose[2])
+
+
+def _at_goal(pose, goal, position_tol: float, yaw_tol: float) -> bool:
+    return (math.hypot(pose[0] - goal[0], pose[1] - goal[1]) <= position_tol and
+            abs(math.remainder(pose[2] - goal[2], 2 * math.pi)) <= yaw_tol)
+
+
+def blocked_by(item: Item, pose, where: dict, sizes: dict) -> list[str]:
+    """Names of the objects whose current footprint `item` would meet at `pose`."""
+    c = _corners(item.size, pose)
+    return [n for n, p in where.items()
+            if n != item.name and obbs_overlap(c, _corners(sizes[n], p), CLEARANCE)]
+
+
+def plan_order(items, table_half, position_tol: float = 0.005, yaw_tol: float = 0.02,
+               reachable=lambda xy: True, max_passes: int | None = None) -> Order:
+    """Moves in a collision-free order; see the module docstring. Bounded by max_passes
+    (default 4 n + 4 loop iterations: n commits, n buffer moves, n retries and slack)."""
+    items = list(items)
+    sizes = {i.name: i.size for i in items}
+    where = {i.name: i.start for i in items}
+    goals = {i.name: i.goal for i in items}
+    by_name = {i.name: i for i in items}
+    todo = [i.name for i in items if not _at_goal(i.start, i.goal, position_tol, yaw_tol)]
+    moves: list[OrderedMove] = []
+    unmovable: dict[str, str] = {}
+    buffered: set[str] = set()
+    limit = max_passes if max_passes is not None else 4 * len(items) + 4
+    passes = 0
+    while todo and passes < limit:
+        passes += 1
+        progress = False
+        for name in list(todo):  # one pass over the list, the paper's loop
+            item = by_name[name]
+            if not blocked_by(item, goals[name], where, sizes):
+                moves.append(OrderedMove(name, where[name], goals[name], False))
+                where[name] = goals[name]
+                todo.remove(name)
+                progress = True
+            else:  # to the back of the list: the others go first
+                todo.remove(name)
+                todo.append(name)
+        if progress or not todo:
+            continue
+        # A full pass committed nothing: a cycle. Buffer one object that blocks another's goal.
+        candidates = [n for n in todo if n not in buffered]
+        spot = None
+        for name in candidates:
+            spot = find_buffer(by_name[name], where, goals, sizes, table_half, reachable)
+            if spot is not None:
+                moves.append(OrderedMove(name, where[name], spot, True))
+                where[name] = spot
+                buffered.add(name)
+                break
+        if spot is None:
+            for name in todo:
+                unmovable[name] = ("its goal stays blocked by " +
+                                   ", ".join(blocked_by(by_name[name], goals[name], where, sizes))
+                                   + " and no free buffer spot is within reach")
+            todo = []
+    for name in todo:  # the pass limit ran out (should not happen: reported, never a hang)
+        unmovable[name] = f"no collision-free order found in {limit} passes"
+    return Order(moves, unmovable, passes)
+
+
+def find_buffer(item: Item, where: dict, goals: dict, sizes: dict, table_half,
+                reachable) -> tuple[float, float, float] | None:
+    """A free spot for `item`: clear of every object where it stands and of every goal, inside
+    the table and reachable; the one nearest its current place (a bounded grid search)."""
+    pose = where[item.name]
+    hx, hy = table_half
+    xs = np.arange(-hx + BUFFER_GRID, hx, BUFFER_GRID)
+    ys = np.arange(-hy + BUFFER_GRID, hy, BUFFER_GRID)
+    spots = sorted(((float(x), float(y)) for x in xs for y in ys),
+                   key=lambda p: math.hypot(p[0] - pose[0], p[1] - pose[1]))
+    others = [(_corners(sizes[n], p)) for n, p in where.items() if n != item.name]
+    others += [_corners(sizes[n], g) for n, g in goals.items() if n != item.name]
+    for x, y in spots:
+        for yaw in (pose[2], pose[2] + math.pi / 2):
+            c = _corners(item.size, (x, y, yaw))
+            if not inside_rectangle(c, table_half, 0.03) or not reachable((x, y)):
+                continue
+            if any(obbs_overlap(c, o, CLEARANCE) for o in others):
+                continue
+            return (x, y, yaw % (2 * math.pi))
+    return None

@@ -1,0 +1,101 @@
+"""Move ordering (paper Fig. 6 and 7), swaps by buffer moves, termination on every input."""
+
+import math
+
+import numpy as np
+import pytest
+
+from rearrange_drake.planning.order import Item, blocked_by, plan_order
+
+HALF = (0.5, 0.35)
+BOX = (0.12, 0.05)
+
+
+def names(order):
+    return [m.name for m in order.moves]
+
+
+def test_paper_figure_6():
+    # 1 and 2 move freely, 3's goal lies on 4's start, 4 moves freely: order 1, 2, 4, 3.
+    items = [Item("1", BOX, (-0.35, 0.2, 0), (-0.35, -0.1, 0)),
+             Item("2", BOX, (-0.15, 0.2, 0), (-0.15, -0.1, 0)),
+             Item("3", BOX, (0.05, 0.2, 0), (0.25, 0.2, 0)),
+             Item("4", BOX, (0.25, 0.2, 0), (0.25, -0.1, 0))]
+    order = plan_order(items, HALF)
+    assert names(order) == ["1", "2", "4", "3"] and not order.unmovable
+    assert not any(m.buffer for m in order.moves)
+
+
+def test_paper_figure_7():
+    # Detection order: cell phone, scissors, remote; the phone's goal meets the scissors.
+    phone = Item("cell phone", (0.15, 0.07), (-0.2, 0.0, 0.3), (0.1, -0.1, math.pi / 2))
+    scissors = Item("scissors", (0.17, 0.05), (0.1, -0.1, 0.0), (0.3, 0.15, math.pi / 2))
+    remote = Item("remote", (0.17, 0.045), (0.2, 0.2, 1.0), (0.0, 0.15, math.pi / 2))
+    order = plan_order([phone, scissors, remote], HALF)
+    assert names(order) == ["scissors", "remote", "cell phone"]
+
+
+def test_full_containment_counts_as_collision():
+    big = Item("book", (0.2, 0.15), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    small = Item("fork", (0.05, 0.02), (0.3, 0.2, 0.0), (0.0, 0.0, 0.0))  # goal inside the book
+    where = {"book": big.start, "fork": small.start}
+    assert blocked_by(small, small.goal, where, {"book": big.size, "fork": small.size}) == ["book"]
+
+
+def test_two_objects_swapping_places_use_a_buffer():
+    a = Item("a", BOX, (-0.1, 0.0, 0.0), (0.1, 0.0, 0.0))
+    b = Item("b", BOX, (0.1, 0.0, 0.0), (-0.1, 0.0, 0.0))
+    order = plan_order([a, b], HALF)
+    assert not order.unmovable
+    assert [(m.name, m.buffer) for m in order.moves] == [("a", True), ("b", False), ("a", False)]
+    # Replaying the moves never puts two footprints on each other, and ends at the goals.
+    where = {"a": a.start, "b": b.start}
+    sizes = {"a": BOX, "b": BOX}
+    for m in order.moves:
+        item = a if m.name == "a" else b
+        assert not blocked_by(item, m.to, where, sizes)
+        where[m.name] = m.to
+    assert where == {"a": a.goal, "b": b.goal}
+
+
+def test_three_way_ring_terminates_with_one_buffer():
+    p = [(-0.2, 0.0, 0.0), (0.0, 0.0, 0.0), (0.2, 0.0, 0.0)]
+    items = [Item(str(k), BOX, p[k], p[(k + 1) % 3]) for k in range(3)]
+    order = plan_order(items, HALF)
+    assert not order.unmovable and sum(m.buffer for m in order.moves) == 1
+    assert len(order.moves) == 4
+
+
+def test_one_object_and_a_chain_terminate():
+    one = plan_order([Item("x", BOX, (0.0, 0.0, 0.0), (0.2, 0.1, 0.0))], HALF)
+    assert names(one) == ["x"] and one.passes == 1
+    # A chain: each goal is the next object's start; the last one is free.
+    starts = [(-0.3 + 0.15 * k, 0.0, 0.0) for k in range(5)]
+    chain = [Item(str(k), BOX, starts[k], starts[k + 1] if k < 4 else (0.3, 0.2, 0.0))
+             for k in range(5)]
+    order = plan_order(chain, HALF)
+    assert names(order) == ["4", "3", "2", "1", "0"] and not order.unmovable
+
+
+def test_objects_at_their_goals_stay():
+    items = [Item("x", BOX, (0.0, 0.0, 0.0), (0.002, 0.0, 0.01))]
+    assert plan_order(items, HALF).moves == []
+
+
+def test_no_buffer_space_is_reported_not_a_hang():
+    a = Item("a", BOX, (-0.1, 0.0, 0.0), (0.1, 0.0, 0.0))
+    b = Item("b", BOX, (0.1, 0.0, 0.0), (-0.1, 0.0, 0.0))
+    order = plan_order([a, b], HALF, reachable=lambda xy: False)
+    assert set(order.unmovable) == {"a", "b"} and "no free buffer spot" in order.unmovable["a"]
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_random_tables_always_terminate(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 9))
+    items = [Item(str(k), BOX, tuple(rng.uniform([-0.4, -0.3, 0], [0.4, 0.3, 6.28])),
+                  tuple(rng.uniform([-0.4, -0.3, 0], [0.4, 0.3, 6.28]))) for k in range(n)]
+    order = plan_order(items, HALF)
+    assert order.passes <= 4 * n + 4
+    assert {m.name for m in order.moves if not m.buffer} | set(order.unmovable) == \
+        {i.name for i in items}
