@@ -69,6 +69,16 @@ class ProceduralImaginer:
         return out
 
 
+def make_imaginer(spec, camera_spec=None):
+    """The imaginer a scenario's `imagination` section asks for."""
+    if spec.backend == "procedural":
+        return ProceduralImaginer(spec, camera_spec)
+    if spec.backend == "diffusion":
+        from rearrange_drake.imagination.diffusion import DiffusionImaginer
+        return DiffusionImaginer(spec, camera_spec)
+    raise ValueError(f"unknown imagination backend {spec.backend!r}")
+
+
 def categorize(observed_labels, seen_labels, max_extra: int) -> tuple[str, int]:
     """Paper Table 1's categories: exact (same classes and counts), approx (all of them plus
     1..max_extra extra objects), invalid (anything missing, or too many extras)."""
@@ -93,11 +103,8 @@ class Judged:
 def judge(index: int, candidate: Candidate, observed, camera: CameraModel, segmenter,
           reach, max_extra: int) -> Judged:
     labels = [o.label for o in observed]
-    try:
-        depth = candidate.depth
-        if depth is None:  # a generated image: no depth, perception sees a flat table
-            raise PerceptionError("generated image has no depth")
-        obs = observe(candidate.rgb, depth, camera, segmenter)
+    try:  # a generated image has no depth: perception reads it as a flat table
+        obs = observe(candidate.rgb, candidate.depth, camera, segmenter)
     except PerceptionError:
         record = CandidateRecord(index, "invalid", 0, (), 0.0, False)
         return Judged(candidate, record, None, [])

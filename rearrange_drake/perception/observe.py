@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from rearrange_drake.models import load_catalogue
+from rearrange_drake.models import TABLE_HEIGHT, load_catalogue
 from rearrange_drake.perception.features import observe_object
 from rearrange_drake.perception.segmenters import GeometricSegmenter, GroundTruthSegmenter
 from rearrange_drake.perception.table import find_table
@@ -27,14 +27,27 @@ def make_segmenter(spec, label_classes: dict[int, str] | None = None):
     raise ValueError(f"unknown perception backend {spec.backend!r}")
 
 
-def observe(rgb: np.ndarray, depth: np.ndarray, camera: CameraModel, segmenter,
+def flat_table_depth(camera: CameraModel, table_height: float = TABLE_HEIGHT) -> np.ndarray:
+    """The depth image of a bare table at `table_height`: what a generated picture, which has
+    no depth, is taken to show."""
+    from rearrange_drake.perception.table import _rays
+    rays = _rays(camera)
+    return ((table_height - camera.X_WC[2, 3]) / rays[..., 2]).astype(np.float32)
+
+
+def observe(rgb: np.ndarray, depth: np.ndarray | None, camera: CameraModel, segmenter,
             label_image: np.ndarray | None = None, capture_id: int = 0, time: float = 0.0,
             keep_masks: bool = True) -> SceneObservation:
     """Segments a registered RGB-D frame and measures every object in the world frame.
 
     An empty table gives an empty observation; a frame without a table raises PerceptionError.
+    depth=None (a generated image) reads the picture as a flat table: only a segmenter that
+    needs no depth (yolo) finds objects in it, and their heights are their class's.
     """
     rgb = np.ascontiguousarray(rgb[..., :3])
+    flat = depth is None
+    if flat:
+        depth = flat_table_depth(camera)
     depth = depth[..., 0] if depth.ndim == 3 else depth
     view = find_table(depth, camera)
     if isinstance(segmenter, GroundTruthSegmenter):
@@ -44,6 +57,9 @@ def observe(rgb: np.ndarray, depth: np.ndarray, camera: CameraModel, segmenter,
     else:
         detections = segmenter.segment(rgb, view)
     catalogue, tmpl = load_catalogue(), templates()
+    if flat:
+        for det in detections:
+            view.height[det.mask] = tmpl[det.label].max_height
     objects = []
     for k, det in enumerate(sorted(detections, key=lambda d: _first_pixel(d.mask))):
         objects.append(observe_object(det.mask, rgb, view, camera, catalogue[det.label],

@@ -174,7 +174,9 @@ class YoloSegmenter:
             name = self.class_names[det.class_id]
             if name not in self.catalogue:
                 continue
-            mask = det.mask & view.foreground if view is not None else det.mask
+            # Keep what stands above the table; a generated (flat) picture has no such cue.
+            use_depth = view is not None and view.foreground.any()
+            mask = det.mask & view.foreground if use_depth else det.mask
             if mask.sum() >= MIN_AREA_PX:
                 out.append(Detection(mask, name, det.score, 0.0))
         return out
