@@ -111,3 +111,25 @@ class GoalScene:
     @property
     def valid(self) -> bool:
         return self.chosen >= 0
+
+
+@dc.dataclass(frozen=True)
+class Move:
+    object_index: int  # in the observation the plan was made from
+    label: str
+    arm: str
+    pick: tuple[float, float, float]  # object pose (x, y, yaw) where it stands
+    place: tuple[float, float, float]  # where it goes
+    buffer: bool  # a temporary spot that breaks a cycle; the object moves on later
+
+
+@dc.dataclass(frozen=True)
+class Plan:
+    moves: tuple[Move, ...]
+    plan_id: int  # the observation's capture id
+    unmovable: tuple[tuple[int, str, str], ...] = ()  # (object index, label, why)
+
+    @property
+    def done(self) -> bool:
+        """Nothing left that can be moved."""
+        return not self.moves

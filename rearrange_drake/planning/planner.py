@@ -1,0 +1,116 @@
+"""From an observation and a goal to a Plan: which objects move, in which order, by which arm.
+
+Objects outside tolerance of their goal slot are ordered by planning.order (collision-checked,
+buffers for cycles); each move goes to an arm that reaches both its pick and its place grasp
+(top-down IK on the arm's control plant, joint limits kept); moves no arm can do are reported.
+"""
+
+import dataclasses as dc
+import math
+
+import numpy as np
+
+from rearrange_drake.geometry import yaw_error
+from rearrange_drake.models import TABLE_HEIGHT, TABLE_SIZE, load_catalogue
+from rearrange_drake.planning.arm_model import solve_top_down
+from rearrange_drake.planning.grasp import closing_yaw, fingertip_height, grasp_point_xy
+from rearrange_drake.planning.order import Item, plan_order
+from rearrange_drake.scene import Move, Plan
+
+LIFT = 0.10  # m above the grasp, the approach and carry clearance checked by IK
+
+
+@dc.dataclass
+class Tolerance:
+    position: float = 0.005
+    yaw: float = 0.02
+
+
+class Reach:
+    """Memoised top-down reachability of grasps for a set of arms (ArmModel)."""
+
+    def __init__(self, arms):
+        self.arms = {a.name: a for a in arms}
+        self._cache: dict = {}
+
+    def solution(self, arm: str, label: str, pose) -> np.ndarray | None:
+        key = (arm, label, round(pose[0], 3), round(pose[1], 3), round(pose[2] % math.pi, 2))
+        if key not in self._cache:
+            model = self.arms[arm]
+            cls = load_catalogue()[label]
+            gxy = grasp_point_xy(cls, pose[:2], pose[2])
+            z = TABLE_HEIGHT + fingertip_height(cls)
+            q = solve_top_down(model, [gxy[0], gxy[1], z], closing_yaw(pose[2]), model.home)
+            if q is not None:  # and the approach from above
+                q = solve_top_down(model, [gxy[0], gxy[1], z + LIFT], closing_yaw(pose[2]), q)
+            self._cache[key] = q
+        return self._cache[key]
+
+    def arms_for(self, label: str, *poses) -> list[str]:
+        return [a for a in self.arms if all(self.solution(a, label, p) is not None
+                                            for p in poses)]
+
+    def point_reachable(self, xy) -> bool:
+        """Whether some arm reaches a top-down grasp at table height here (any yaw)."""
+        return any(self.solution(a, "cell phone", (xy[0], xy[1], 0.0)) is not None or
+                   self.solution(a, "cell phone", (xy[0], xy[1], math.pi / 2)) is not None
+                   for a in self.arms)
+
+
+def _within(obs_pose, goal_pose, label, tol: Tolerance) -> bool:
+    period = load_catalogue()[label].symmetry_period()
+    return (math.hypot(obs_pose[0] - goal_pose[0], obs_pose[1] - goal_pose[1]) <= tol.position
+            and yaw_error(obs_pose[2], goal_pose[2], period) <= tol.yaw)
+
+
+def make_plan(observation, goal, reach: Reach, tol: Tolerance = Tolerance()) -> Plan:
+    catalogue = load_catalogue()
+    if not goal.valid:
+        return Plan((), observation.capture_id,
+                    tuple((k, o.label, goal.reason or "no goal") for k, o in
+                          enumerate(observation.objects)))
+    items, labels, unmovable = [], {}, []
+    for k, (obj, slot_index) in enumerate(zip(observation.objects, goal.assignment)):
+        if slot_index < 0:
+            unmovable.append((k, obj.label, "no goal slot for it in the imagined scene"))
+            continue
+        slot = goal.slots[slot_index]
+        start = (obj.xy[0], obj.xy[1], obj.yaw)
+        target = (slot.xy[0], slot.xy[1], slot.yaw)
+        if _within(start, target, obj.label, tol):
+            target = start  # already tidy: stays (plan_order skips it)
+        items.append(Item(str(k), catalogue[obj.label].footprint(), start, target))
+        labels[str(k)] = obj.label
+    half = (TABLE_SIZE[0] / 2, TABLE_SIZE[1] / 2)
+    # A reachable goal first: an object no arm can carry stays (reported), the others go on.
+    movable = []
+    for item in items:
+        if item.start == item.goal:
+            continue
+        if not reach.arms_for(labels[item.name], item.start, item.goal):
+            where = "its goal" if reach.arms_for(labels[item.name], item.start) else \
+                "where it stands"
+            unmovable.append((int(item.name), labels[item.name], f"no arm reaches {where}"))
+            continue
+        movable.append(item)
+    fixed = [dc.replace(i, goal=i.start) for i in items if i not in movable]
+    order = plan_order(movable + fixed, half, tol.position, tol.yaw, reach.point_reachable)
+    moves = []
+    for m in order.moves:
+        label = labels[m.name]
+        arms = reach.arms_for(label, m.frm, m.to)
+        if not arms:
+            unmovable.append((int(m.name), label, "no arm reaches its buffer spot"))
+            continue
+        moves.append(Move(int(m.name), label, _nearest(arms, reach, m.frm), tuple(m.frm),
+                          tuple(m.to), m.buffer))
+    unmovable += [(int(n), labels[n], why) for n, why in order.unmovable.items()]
+    return Plan(tuple(moves), observation.capture_id, tuple(sorted(unmovable)))
+
+
+def _nearest(arms, reach: Reach, pose) -> str:
+    """Of the arms that can, the one whose base is nearest the pick."""
+    def distance(name):
+        base = reach.arms[name].X_WB.translation()
+        return math.hypot(base[0] - pose[0], base[1] - pose[1])
+    return min(arms, key=distance)
