@@ -87,6 +87,13 @@ class ImaginationSpec:
 
 
 @dc.dataclass
+class ExecutionSpec:
+    max_rounds: int = 3  # observe -> match -> plan -> execute, at most this many times
+    position_tolerance: float = 0.005  # m: an object this close to its goal is done
+    yaw_tolerance: float = 0.02  # rad (modulo the class's symmetry)
+
+
+@dc.dataclass
 class SimulationSpec:
     time_step: float = 1e-3
     duration: float = 2.0  # simulated seconds
@@ -108,6 +115,7 @@ class Scenario:
     camera: CameraSpec = dc.field(default_factory=CameraSpec)
     perception: PerceptionSpec = dc.field(default_factory=PerceptionSpec)
     imagination: ImaginationSpec = dc.field(default_factory=ImaginationSpec)
+    execution: ExecutionSpec = dc.field(default_factory=ExecutionSpec)
     simulation: SimulationSpec = dc.field(default_factory=SimulationSpec)
     outputs: OutputSpec = dc.field(default_factory=OutputSpec)
     source: str = dc.field(default="", metadata={"internal": True})  # the file it came from
@@ -296,6 +304,11 @@ def validate(scenario: Scenario) -> None:
         raise ScenarioError(f"{src}: camera: width and height must be at least 16 pixels")
     _validate_perception(scenario)
     _validate_imagination(scenario)
+    ex = scenario.execution
+    if not 1 <= ex.max_rounds <= 20:
+        raise ScenarioError(f"{src}: execution.max_rounds: must lie in 1..20")
+    if not ex.position_tolerance > 0 or not ex.yaw_tolerance > 0:
+        raise ScenarioError(f"{src}: execution: tolerances must be positive")
 
     catalogue = load_catalogue()
     half = (TABLE_SIZE[0] / 2, TABLE_SIZE[1] / 2)

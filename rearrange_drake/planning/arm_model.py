@@ -28,6 +28,7 @@ class ArmModel:
     grasp_frame: Frame
     X_WB: RigidTransform
     home: np.ndarray
+    samples_in_body: dict  # body name -> [points in the body frame] on its collision shapes
 
     @property
     def lower(self) -> np.ndarray:
@@ -36,6 +37,20 @@ class ArmModel:
     @property
     def upper(self) -> np.ndarray:
         return self.plant.GetPositionUpperLimits()
+
+    def surface_samples(self, q) -> np.ndarray:
+        """World points on the arm's collision cylinders (axis and rim, at both ends and the
+        middle of each):
+        where the arm is, for visibility and clearance checks."""
+        context = self.plant.CreateDefaultContext()
+        self.plant.SetPositions(context, q)
+        points = []
+        for body_index in self.plant.GetBodyIndices(self.model):
+            body = self.plant.get_body(body_index)
+            X_WB = self.plant.EvalBodyPoseInWorld(context, body)
+            for p_B in self.samples_in_body.get(body.name(), ()):
+                points.append(X_WB.multiply(p_B))
+        return np.array(points)
 
     def grasp_pose(self, q) -> RigidTransform:
         context = self.plant.CreateDefaultContext()
@@ -57,9 +72,12 @@ def mount_to_grasp() -> RigidTransform:
 
 def make_arm_model(name: str, kind: ArmKind | str, X_WB: RigidTransform,
                    home=None) -> ArmModel:
+    from pydrake.geometry import SceneGraph
     from rearrange_drake.station import new_parser
     kind = ARM_KINDS[kind] if isinstance(kind, str) else kind
     plant = MultibodyPlant(0.0)
+    scene_graph = SceneGraph()
+    plant.RegisterAsSourceForSceneGraph(scene_graph)
     model = new_parser(plant).AddModels(url=kind.url)[0]
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(kind.base_frame, model), X_WB)
     X_TM = RigidTransform(RollPitchYaw(*kind.gripper_rpy), [0.0, 0.0, 0.0])
@@ -68,7 +86,28 @@ def make_arm_model(name: str, kind: ArmKind | str, X_WB: RigidTransform,
                                             X_TM @ mount_to_grasp()))
     plant.Finalize()
     home = np.asarray(home if home is not None and len(home) else kind.home, float)
-    return ArmModel(name, kind, plant, model, grasp, X_WB, home)
+    return ArmModel(name, kind, plant, model, grasp, X_WB, home,
+                    _cylinder_samples(plant, scene_graph, model))
+
+
+def _cylinder_samples(plant, scene_graph, model) -> dict:
+    from pydrake.geometry import Cylinder
+    inspector = scene_graph.model_inspector()
+    out = {}
+    for body_index in plant.GetBodyIndices(model):
+        body = plant.get_body(body_index)
+        pts = []
+        for gid in plant.GetCollisionGeometriesForBody(body):
+            shape = inspector.GetShape(gid)
+            X_BG = inspector.GetPoseInFrame(gid)
+            half = shape.length() / 2 if isinstance(shape, Cylinder) else 0.0
+            r = shape.radius() if isinstance(shape, Cylinder) else 0.0
+            for z in (-half, 0.0, half):  # the axis and 8 points around the rim
+                pts.append(X_BG.multiply(np.array([0.0, 0.0, z])))
+                for a in np.arange(8) * np.pi / 4:
+                    pts.append(X_BG.multiply(np.array([r * np.cos(a), r * np.sin(a), z])))
+        out[body.name()] = pts
+    return out
 
 
 def top_down_rotation(closing_yaw: float) -> RotationMatrix:

@@ -23,10 +23,10 @@ from rearrange_drake.planning.grasp import fingertip_height, grasp_point_xy
 APPROACH = 0.10  # m above the grasp, on the way down and up
 CARRY = 0.08  # m above the grasp height while carrying
 PLACE_CLEARANCE = 0.002  # released this much above where it was picked from the table
-SPEED = 0.12  # m/s of the fingertips
+SPEED = 0.2  # m/s of the fingertips
 TURN_RATE = 1.0  # rad/s
-MIN_SEGMENT = 0.4  # s
-GRIP_TIME = 0.8  # s to close, or open, with the arm still
+MIN_SEGMENT = 0.3  # s
+GRIP_TIME = 0.6  # s to close, or open, with the arm still
 OPEN = 0.085
 CLOSED = 0.0
 MIN_LFD_DISTANCE = 0.03  # m: shorter moves go straight

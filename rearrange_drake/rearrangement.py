@@ -1,0 +1,162 @@
+"""add_rearrangement: wires perception, imagination, planning and LfD execution to a station.
+
+    station = make_station(scenario)
+    builder.AddSystem(station.diagram)
+    rearrangement = add_rearrangement(builder, station)
+    simulator = Simulator(builder.Build())
+    rearrangement.initialize(simulator.get_mutable_context())
+
+The one place the diagram of shared/DESIGN.md is built; a user's larger simulation calls it the
+same way, around its own systems.
+"""
+
+import dataclasses as dc
+import math
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.multibody.inverse_kinematics import (DifferentialInverseKinematicsIntegrator,
+                                                  DifferentialInverseKinematicsParameters)
+from pydrake.systems.primitives import ConstantValueSource
+
+from rearrange_drake.imagination.imagine import make_imaginer
+from rearrange_drake.models import TABLE_HEIGHT
+from rearrange_drake.perception.observe import make_segmenter
+from rearrange_drake.planning.arm_model import ArmModel, make_arm_model, solve_top_down
+from rearrange_drake.planning.planner import Reach, Tolerance
+from rearrange_drake.scenario import reachable_by
+from rearrange_drake.station import Station, base_pose
+from rearrange_drake.systems.imagination import ImaginationSystem
+from rearrange_drake.systems.lfd_source import LfdTrajectorySource
+from rearrange_drake.systems.perception import PerceptionSystem
+from rearrange_drake.systems.planner import PlannerSystem
+
+DIFF_IK_PERIOD = 0.005  # s
+JOINT_SPEED = 1.5  # rad/s (m/s for TIAGo's torso) cap in differential IK
+PARK_HEIGHT = 0.35  # m above the table
+
+
+@dc.dataclass
+class Rearrangement:
+    perception: PerceptionSystem
+    imagination: ImaginationSystem
+    planner: PlannerSystem
+    source: LfdTrajectorySource
+    diff_ik: dict  # arm name -> DifferentialInverseKinematicsIntegrator
+    arms: dict  # arm name -> ArmModel
+
+    def initialize(self, root_context) -> None:
+        """Starts every differential IK at its arm's home posture."""
+        for name, ik in self.diff_ik.items():
+            ik.SetPositions(ik.GetMyMutableContextFromRoot(root_context), self.arms[name].home)
+
+
+def _visible_points(arm: ArmModel, q, camera, table_half) -> int:
+    """How many samples of the arm's surface hide some of the table from the camera: points
+    whose line of sight lands on the table top."""
+    seen = 0
+    eye = camera.X_WC[:3, 3]
+    for p in arm.surface_samples(q):
+        if p[2] <= TABLE_HEIGHT:
+            continue
+        s = (eye[2] - TABLE_HEIGHT) / (eye[2] - p[2])  # the ray from the camera through p ...
+        hit = eye + s * (p - eye)  # ... meets the table plane here
+        if abs(hit[0]) <= table_half[0] and abs(hit[1]) <= table_half[1]:
+            seen += 1
+    return seen
+
+
+def park_candidates(arm: ArmModel, camera) -> list[RigidTransform]:
+    """Gripper poses beside the arm's base that the camera does not see and the arm can reach
+    (IK-checked, bounded): LfdTrajectorySource picks among them at each park, from where the
+    arm is, the one that hides least of the table."""
+    base = arm.X_WB.translation()
+    outward = np.array([base[0], base[1]]) / max(np.linalg.norm(base[:2]), 1e-9)
+    lateral = np.array([-outward[1], outward[0]])
+    out = []
+    for height in (PARK_HEIGHT, PARK_HEIGHT + 0.1, PARK_HEIGHT + 0.2):
+        z = TABLE_HEIGHT + height
+        for back in (0.05, 0.15, 0.0, 0.1):
+            for side in (0.15, -0.15, 0.25, -0.25, 0.0):
+                xy = base[:2] + back * outward + side * lateral
+                u, v = camera.project(np.array([xy[0], xy[1], z]))
+                if 0 <= u < camera.width and 0 <= v < camera.height:
+                    continue  # the gripper itself in view
+                yaw = math.atan2(lateral[1], lateral[0])
+                q = solve_top_down(arm, [xy[0], xy[1], z], yaw, arm.home)
+                if q is not None:
+                    out.append(arm.grasp_pose(q))
+    return out or [arm.grasp_pose(arm.home)]
+
+
+def table_hider(camera):
+    """f(arm, q) -> how many of the arm's surface samples hide the table from the camera."""
+    from rearrange_drake.models import TABLE_SIZE
+    half = (TABLE_SIZE[0] / 2, TABLE_SIZE[1] / 2)
+    return lambda arm, q: _visible_points(arm, q, camera, half)
+
+
+def add_rearrangement(builder, station: Station, scenario=None) -> Rearrangement:
+    scenario = scenario or station.scenario
+    d = station.diagram
+    arms = {}
+    for spec in scenario.robots:
+        arms[spec.name] = make_arm_model(spec.name, spec.kind, base_pose(spec), spec.home or None)
+    camera = station.camera_model()
+    segmenter = make_segmenter(scenario.perception, station.label_classes())
+
+    perception = builder.AddSystem(PerceptionSystem(camera, segmenter))
+    perception.set_name("perception")
+    for port in ("color_image", "depth_image", "label_image"):
+        builder.Connect(d.GetOutputPort(f"camera.{port}"), perception.GetInputPort(port))
+    builder.Connect(d.GetOutputPort("camera.pose"), perception.GetInputPort("camera_pose"))
+
+    band = lambda xy: bool(reachable_by(scenario, xy))
+    imagination = builder.AddSystem(ImaginationSystem(
+        make_imaginer(scenario.imagination, scenario.camera), segmenter, scenario.imagination,
+        seed=scenario.seed, reach=band))
+    imagination.set_name("imagination")
+    builder.Connect(perception.GetOutputPort("observation"),
+                    imagination.GetInputPort("observation"))
+
+    ex = scenario.execution
+    planner = builder.AddSystem(PlannerSystem(Reach(arms.values()),
+                                              Tolerance(ex.position_tolerance, ex.yaw_tolerance)))
+    planner.set_name("planner")
+    builder.Connect(perception.GetOutputPort("observation"), planner.GetInputPort("observation"))
+    builder.Connect(imagination.GetOutputPort("goal"), planner.GetInputPort("goal"))
+
+    parks = {name: park_candidates(arm, camera) for name, arm in arms.items()}
+    starts = {name: arm.grasp_pose(arm.home) for name, arm in arms.items()}
+    source = builder.AddSystem(LfdTrajectorySource(arms, parks, starts, ex.max_rounds,
+                                                   hides_table=table_hider(camera)))
+    source.set_name("lfd_trajectory_source")
+    builder.Connect(planner.GetOutputPort("plan"), source.GetInputPort("plan"))
+    builder.Connect(source.GetOutputPort("capture_request"),
+                    perception.GetInputPort("capture_request"))
+
+    diff_ik = {}
+    for name, arm in arms.items():
+        n = arm.plant.num_positions()
+        params = DifferentialInverseKinematicsParameters(n, arm.plant.num_velocities())
+        params.set_joint_position_limits((arm.lower, arm.upper))
+        params.set_joint_velocity_limits((-JOINT_SPEED * np.ones(n), JOINT_SPEED * np.ones(n)))
+        params.set_nominal_joint_position(arm.home)
+        ik = builder.AddSystem(DifferentialInverseKinematicsIntegrator(
+            arm.plant, arm.plant.world_frame(), arm.grasp_frame, DIFF_IK_PERIOD, params))
+        ik.set_name(f"{name}.diff_ik")
+        builder.Connect(source.GetOutputPort(f"{name}.X_WG_desired"),
+                        ik.GetInputPort("X_AE_desired"))
+        builder.Connect(d.GetOutputPort(f"{name}.state_estimated"), ik.GetInputPort("robot_state"))
+        use_state = builder.AddSystem(ConstantValueSource(AbstractValue.Make(False)))
+        builder.Connect(use_state.get_output_port(), ik.GetInputPort("use_robot_state"))
+        builder.Connect(ik.GetOutputPort("joint_positions"), d.GetInputPort(f"{name}.position"))
+        builder.Connect(source.GetOutputPort(f"{name}.gripper_width"),
+                        d.GetInputPort(f"{name}.gripper_width"))
+        builder.Connect(d.GetOutputPort(f"{name}.gripper_state"),
+                        source.GetInputPort(f"{name}.gripper_state"))
+        builder.Connect(d.GetOutputPort(f"{name}.state_estimated"),
+                        source.GetInputPort(f"{name}.state"))
+        diff_ik[name] = ik
+    return Rearrangement(perception, imagination, planner, source, diff_ik, arms)
