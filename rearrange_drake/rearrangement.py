@@ -18,7 +18,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.multibody.inverse_kinematics import (DifferentialInverseKinematicsIntegrator,
                                                   DifferentialInverseKinematicsParameters)
-from pydrake.systems.primitives import ConstantValueSource
+from pydrake.systems.framework import LeafSystem
 
 from rearrange_drake.imagination.imagine import make_imaginer
 from rearrange_drake.models import TABLE_HEIGHT
@@ -33,8 +33,23 @@ from rearrange_drake.systems.perception import PerceptionSystem
 from rearrange_drake.systems.planner import PlannerSystem
 
 DIFF_IK_PERIOD = 0.005  # s
-JOINT_SPEED = 1.5  # rad/s (m/s for TIAGo's torso) cap in differential IK
+VELOCITY_SHARE = 0.8  # of each joint's rated velocity that differential IK may use
 PARK_HEIGHT = 0.35  # m above the table
+
+
+class JointCommandSelector(LeafSystem):
+    """position = joint_command while use_joint_command, else differential IK's output."""
+
+    def __init__(self, n: int):
+        super().__init__()
+        self._ik = self.DeclareVectorInputPort("diff_ik", n)
+        self._joint = self.DeclareVectorInputPort("joint_command", n)
+        self._use = self.DeclareAbstractInputPort("use_joint_command", AbstractValue.Make(False))
+        self.DeclareVectorOutputPort("position", n, self._calc)
+
+    def _calc(self, context, output) -> None:
+        use = self._use.Eval(context)
+        output.SetFromVector((self._joint if use else self._ik).Eval(context))
 
 
 @dc.dataclass
@@ -75,7 +90,7 @@ def park_candidates(arm: ArmModel, camera) -> list[RigidTransform]:
     outward = np.array([base[0], base[1]]) / max(np.linalg.norm(base[:2]), 1e-9)
     lateral = np.array([-outward[1], outward[0]])
     out = []
-    for height in (PARK_HEIGHT, PARK_HEIGHT + 0.1, PARK_HEIGHT + 0.2):
+    for height in (PARK_HEIGHT, PARK_HEIGHT + 0.1):
         z = TABLE_HEIGHT + height
         for back in (0.05, 0.15, 0.0, 0.1):
             for side in (0.15, -0.15, 0.25, -0.25, 0.0):
@@ -128,8 +143,7 @@ def add_rearrangement(builder, station: Station, scenario=None) -> Rearrangement
     builder.Connect(imagination.GetOutputPort("goal"), planner.GetInputPort("goal"))
 
     parks = {name: park_candidates(arm, camera) for name, arm in arms.items()}
-    starts = {name: arm.grasp_pose(arm.home) for name, arm in arms.items()}
-    source = builder.AddSystem(LfdTrajectorySource(arms, parks, starts, ex.max_rounds,
+    source = builder.AddSystem(LfdTrajectorySource(arms, parks, ex.max_rounds,
                                                    hides_table=table_hider(camera)))
     source.set_name("lfd_trajectory_source")
     builder.Connect(planner.GetOutputPort("plan"), source.GetInputPort("plan"))
@@ -141,7 +155,8 @@ def add_rearrangement(builder, station: Station, scenario=None) -> Rearrangement
         n = arm.plant.num_positions()
         params = DifferentialInverseKinematicsParameters(n, arm.plant.num_velocities())
         params.set_joint_position_limits((arm.lower, arm.upper))
-        params.set_joint_velocity_limits((-JOINT_SPEED * np.ones(n), JOINT_SPEED * np.ones(n)))
+        v_max = VELOCITY_SHARE * arm.plant.GetVelocityUpperLimits()
+        params.set_joint_velocity_limits((-v_max, v_max))
         params.set_nominal_joint_position(arm.home)
         ik = builder.AddSystem(DifferentialInverseKinematicsIntegrator(
             arm.plant, arm.plant.world_frame(), arm.grasp_frame, DIFF_IK_PERIOD, params))
@@ -149,9 +164,17 @@ def add_rearrangement(builder, station: Station, scenario=None) -> Rearrangement
         builder.Connect(source.GetOutputPort(f"{name}.X_WG_desired"),
                         ik.GetInputPort("X_AE_desired"))
         builder.Connect(d.GetOutputPort(f"{name}.state_estimated"), ik.GetInputPort("robot_state"))
-        use_state = builder.AddSystem(ConstantValueSource(AbstractValue.Make(False)))
-        builder.Connect(use_state.get_output_port(), ik.GetInputPort("use_robot_state"))
-        builder.Connect(ik.GetOutputPort("joint_positions"), d.GetInputPort(f"{name}.position"))
+        # Joint-space transits bypass differential IK, which meanwhile follows the robot.
+        builder.Connect(source.GetOutputPort(f"{name}.use_joint_command"),
+                        ik.GetInputPort("use_robot_state"))
+        select = builder.AddSystem(JointCommandSelector(n))
+        select.set_name(f"{name}.command_selector")
+        builder.Connect(ik.GetOutputPort("joint_positions"), select.GetInputPort("diff_ik"))
+        builder.Connect(source.GetOutputPort(f"{name}.joint_command"),
+                        select.GetInputPort("joint_command"))
+        builder.Connect(source.GetOutputPort(f"{name}.use_joint_command"),
+                        select.GetInputPort("use_joint_command"))
+        builder.Connect(select.GetOutputPort("position"), d.GetInputPort(f"{name}.position"))
         builder.Connect(source.GetOutputPort(f"{name}.gripper_width"),
                         d.GetInputPort(f"{name}.gripper_width"))
         builder.Connect(d.GetOutputPort(f"{name}.gripper_state"),

@@ -11,7 +11,7 @@ from pydrake.math import RollPitchYaw
 
 from rearrange_drake.models import load_catalogue
 
-REPORT_VERSION = 1
+REPORT_VERSION = 2
 
 
 def object_pose_record(station, plant_context, name: str) -> dict:
@@ -35,6 +35,7 @@ class RunReport:
     timings: dict[str, float]
     files: list[str] = dc.field(default_factory=list)
     observation: dict = dc.field(default_factory=dict)  # what perception saw at t = 0
+    execution: dict = dc.field(default_factory=dict)  # the goal, moves, rounds and errors
 
     @classmethod
     def from_run(cls, scenario, station, plant_context, initial_poses, sim_time, timings):
@@ -81,6 +82,18 @@ class RunReport:
                  f"(real-time factor {self.realtime_factor:.2f})"]
         lines += [f"  {r['name']} ({r['kind']}): max joint error from home "
                   f"{r['max_joint_error_from_home_rad']:.2e} rad" for r in self.robots]
+        ex = self.execution
+        if ex:
+            lines.append(f"goal: {'imagined' if ex['goal_valid'] else 'none'}"
+                         + (f" ({ex['goal_reason']})" if ex['goal_reason'] else "")
+                         + f"; {len(ex['moves'])} move(s) in {ex['rounds']} round(s), "
+                           f"{ex['grasp_retries']} grasp retr(ies); {ex['end']}")
+            if ex["objects"]:
+                lines.append(f"within tolerance: {ex['within_tolerance']}/{len(ex['objects'])}; "
+                             f"position error mean {ex['position_error_cm_mean']:.2f} cm, "
+                             f"max {ex['position_error_cm_max']:.2f} cm; yaw error mean "
+                             f"{ex['yaw_error_rad_mean']:.4f} rad; bystanders moved at most "
+                             f"{ex['bystander_disturbance_mm_max']:.1f} mm")
         if self.observation:
             seen = [o["class"] for o in self.observation["objects"]]
             lines.append(f"perception ({self.observation['backend']}): {len(seen)} object(s) "
@@ -89,3 +102,65 @@ class RunReport:
                             else ""))
         lines.append("outputs: " + ", ".join(str(Path(out_dir) / f) for f in self.files))
         return "\n".join(lines)
+
+
+def execution_record(report: RunReport, scenario, goal, plan, execution, last_observation) -> dict:
+    """Per object: its goal slot (the imagined layout, matched to where objects ended), final
+    pose from the plant and as last observed, errors (yaw modulo symmetry), tolerance; and the
+    moves, rounds, retries, what could not be moved, and how far bystanders were pushed."""
+    from rearrange_drake.geometry import yaw_error
+    from rearrange_drake.imagination.matching import assign
+    catalogue = load_catalogue()
+    tol = scenario.execution
+    objects = report.objects
+    finals = [(o["class"], o["final"]["xyz"][:2], o["final"]["yaw"]) for o in objects]
+    slots = [(s.label, s.xy, s.yaw) for s in goal.slots]
+    match = assign(finals, slots) if goal.valid else [-1] * len(objects)
+    observed = [(o.label, o.xy, o.yaw) for o in last_observation.objects]
+    seen = assign(finals, observed) if observed else [-1] * len(objects)
+    picks = [(r.label, r.arm) for r in execution.records]
+    rows, pos, yaw = [], [], []
+    for o, j, k in zip(objects, match, seen):
+        row = {"name": o["name"], "class": o["class"], "initial": o["initial"],
+               "final": o["final"], "goal": None, "within_tolerance": False}
+        if k >= 0:
+            ob = last_observation.objects[k]
+            row["final_observed"] = {"xy": [round(ob.xy[0], 5), round(ob.xy[1], 5)],
+                                     "yaw": round(ob.yaw, 5)}
+        if j >= 0:
+            s = goal.slots[j]
+            e_pos = math.hypot(o["final"]["xyz"][0] - s.xy[0], o["final"]["xyz"][1] - s.xy[1])
+            e_yaw = yaw_error(o["final"]["yaw"], s.yaw, catalogue[o["class"]].symmetry_period())
+            row.update(goal={"xy": [round(s.xy[0], 5), round(s.xy[1], 5)], "yaw": round(s.yaw, 5)},
+                       position_error_m=round(e_pos, 5), yaw_error_rad=round(e_yaw, 5),
+                       within_tolerance=bool(e_pos <= tol.position_tolerance and
+                                             e_yaw <= tol.yaw_tolerance))
+            pos.append(e_pos)
+            yaw.append(e_yaw)
+        moved = math.hypot(o["final"]["xyz"][0] - o["initial"]["xyz"][0],
+                           o["final"]["xyz"][1] - o["initial"]["xyz"][1])
+        row["moved_m"] = round(moved, 5)
+        row["arms"] = sorted({a for label, a in picks if label == o["class"]})
+        rows.append(row)
+    # Bystanders: objects whose class no move carried; how far they were pushed.
+    carried = {label for label, _ in picks}
+    bystanders = [r["moved_m"] for r in rows if r["class"] not in carried]
+    return {
+        "goal_valid": goal.valid, "goal_reason": goal.reason, "prompt": goal.prompt,
+        "tidiness": round(goal.tidiness, 4),
+        "candidates": [dc.asdict(c) for c in goal.candidates],
+        "rounds": execution.round, "grasp_retries": execution.retries,
+        "end": execution.reason or execution.phase,
+        "moves": [{"round": r.round, "class": r.label, "arm": r.arm, "buffer": r.buffer,
+                   "t_start": round(r.t_start, 3), "t_end": round(r.t_end, 3),
+                   "grasped": r.grasped} for r in execution.records],
+        "unmovable": [{"object_index": i, "class": label, "why": why}
+                      for i, label, why in plan.unmovable],
+        "objects": rows,
+        "within_tolerance": sum(r["within_tolerance"] for r in rows),
+        "position_error_cm_mean": 100 * float(np.mean(pos)) if pos else float("nan"),
+        "position_error_cm_max": 100 * float(np.max(pos)) if pos else float("nan"),
+        "yaw_error_rad_mean": float(np.mean(yaw)) if yaw else float("nan"),
+        "yaw_error_rad_max": float(np.max(yaw)) if yaw else float("nan"),
+        "bystander_disturbance_mm_max": 1000 * max(bystanders) if bystanders else 0.0,
+    }

@@ -13,9 +13,9 @@ from pydrake.geometry import Meshcat
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from rearrange_drake.report import RunReport, object_pose_record
+from rearrange_drake.report import RunReport, execution_record, object_pose_record
 from rearrange_drake.scenario import Scenario
-from rearrange_drake.station import Station, hold_home, make_station
+from rearrange_drake.station import Station, make_station
 
 PROGRESS_STEP = 0.1  # simulated seconds between progress updates
 
@@ -32,8 +32,10 @@ class Progress:
     def stage(self, text: str) -> None:
         self._emit(f"[{text}]", final=True)
 
-    def sim(self, t: float, duration: float) -> None:
-        self._emit(f"[simulate] t = {t:5.2f} / {duration:.2f} s", final=t >= duration)
+    def sim(self, t: float, duration: float, status: str = "") -> None:
+        extra = f"  ({status})" if status else ""
+        self._emit(f"[simulate] t = {t:5.2f} / {duration:.2f} s{extra}",
+                   final=t >= duration or status.startswith("done"))
 
     def _emit(self, line: str, final: bool) -> None:
         if not self.enabled:
@@ -79,6 +81,31 @@ def observation_record(obs, backend: str) -> dict:
                          "score": r(o.score)} for o in obs.objects]}
 
 
+ARM_COLOURS = [(230, 60, 40), (40, 110, 230), (40, 170, 70), (200, 120, 20)]
+
+
+def draw_paths(rgb: np.ndarray, camera, execution) -> np.ndarray:
+    """The carried LfD paths over the initial image: one colour per arm, a dot at each pick,
+    a ring at each place, buffer moves dashed."""
+    from rearrange_drake.models import TABLE_HEIGHT
+    out = np.ascontiguousarray(rgb.copy())
+    arms = sorted({r.arm for r in execution.records})
+    for record in execution.records:
+        colour = ARM_COLOURS[arms.index(record.arm) % len(ARM_COLOURS)]
+        xy = np.array(record.path_xy)
+        if len(xy) < 2:
+            continue
+        pts = camera.project(np.column_stack([xy, np.full(len(xy), TABLE_HEIGHT)])) - 0.5
+        pts = pts.round().astype(np.int32)
+        for k in range(len(pts) - 1):
+            if record.buffer and k % 2:
+                continue
+            cv2.line(out, tuple(pts[k]), tuple(pts[k + 1]), colour, 2, cv2.LINE_AA)
+        cv2.circle(out, tuple(pts[0]), 4, colour, -1, cv2.LINE_AA)
+        cv2.circle(out, tuple(pts[-1]), 6, colour, 2, cv2.LINE_AA)
+    return out
+
+
 def write_png(path: Path, rgb: np.ndarray) -> None:
     if not cv2.imwrite(str(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)):
         raise OSError(f"could not write {path}")
@@ -97,14 +124,16 @@ def run_scenario(scenario: Scenario, out_dir, progress: Progress | None = None) 
 
     progress.stage("build station")
     t = time.perf_counter()
+    from rearrange_drake.rearrangement import add_rearrangement
     meshcat = Meshcat() if scenario.outputs.replay else None
     station = make_station(scenario, meshcat=meshcat)
     builder = DiagramBuilder()
     builder.AddSystem(station.diagram)
-    hold_home(builder, station)
+    rearrangement = add_rearrangement(builder, station)
     diagram = builder.Build()
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
+    rearrangement.initialize(context)
     station_context = station.diagram.GetMyContextFromRoot(context)
     plant_context = station.plant.GetMyContextFromRoot(context)
     timings["build_s"] = time.perf_counter() - t
@@ -127,21 +156,41 @@ def run_scenario(scenario: Scenario, out_dir, progress: Progress | None = None) 
     if station.visualizer is not None:
         station.visualizer.StartRecording(False)
     progress.sim(0.0, duration)
+    source_context = rearrangement.source.GetMyContextFromRoot(context)
     steps = max(1, math.ceil(duration / PROGRESS_STEP - 1e-9))
     for k in range(1, steps + 1):
         simulator.AdvanceTo(min(duration, k * PROGRESS_STEP))
-        progress.sim(context.get_time(), duration)
+        ex = rearrangement.source.execution(source_context)
+        progress.sim(context.get_time(), duration, f"{ex.phase}, round {ex.round}, "
+                     f"{len(ex.records)} move(s)")
+        if ex.phase == "done":
+            break
     timings["simulate_s"] = time.perf_counter() - t
+    final_rgb = color_image_array(station, station_context)
 
     progress.stage("write outputs")
     report = RunReport.from_run(scenario, station, plant_context, initial_poses,
                                 sim_time=context.get_time(), timings=timings)
     report.observation = observation_record(observation, scenario.perception.backend)
+    goal = rearrangement.imagination.GetOutputPort("goal").Eval(
+        rearrangement.imagination.GetMyContextFromRoot(context))
+    plan = rearrangement.planner.GetOutputPort("plan").Eval(
+        rearrangement.planner.GetMyContextFromRoot(context))
+    last = rearrangement.perception.GetOutputPort("observation").Eval(
+        rearrangement.perception.GetMyContextFromRoot(context))
+    ex = rearrangement.source.execution(source_context)
+    report.execution = execution_record(report, scenario, goal, plan, ex, last)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=".partial-", dir=out_dir.parent))
     try:
         write_png(staging / "initial.png", initial_rgb)
-        files = ["report.json", "initial.png"]
+        write_png(staging / "final.png", final_rgb)
+        files = ["report.json", "initial.png", "final.png"]
+        if goal.image is not None:
+            write_png(staging / "imagined.png", goal.image)
+            files.append("imagined.png")
+        write_png(staging / "paths.png", draw_paths(initial_rgb, station.camera_model(), ex))
+        files.append("paths.png")
         if station.visualizer is not None:
             station.visualizer.StopRecording()
             station.visualizer.PublishRecording()

@@ -25,7 +25,9 @@ def test_run_writes_report_image_and_replay(path, tmp_path):
     assert str(out / "report.json") in result.stdout  # the summary says where the files are
     report = json.loads((out / "report.json").read_text())
     assert report["sim_time_s"] == pytest.approx(0.3)
-    assert sorted(report["files"]) == ["initial.png", "replay.html", "report.json"]
+    assert {"initial.png", "final.png", "paths.png", "replay.html", "report.json"} <= \
+        set(report["files"])
+    assert all((out / f).exists() for f in report["files"])
     assert len(report["objects"]) >= 4
     for obj in report["objects"]:  # nothing moves while the arms hold home
         assert obj["final"]["xyz"] == pytest.approx(obj["initial"]["xyz"], abs=1e-3)
@@ -42,7 +44,8 @@ def test_run_without_replay(tmp_path):
                   "--set", "simulation.duration=0.1", "--set", "outputs.replay=false")
     assert result.returncode == 0, result.stderr
     assert result.stderr == ""
-    assert sorted(p.name for p in out.iterdir()) == ["initial.png", "report.json"]
+    names = {p.name for p in out.iterdir()}
+    assert "replay.html" not in names and {"initial.png", "report.json"} <= names
 
 
 def test_bench_station_runs_and_writes_the_common_shape(tmp_path):

@@ -23,10 +23,10 @@ from rearrange_drake.planning.grasp import fingertip_height, grasp_point_xy
 APPROACH = 0.10  # m above the grasp, on the way down and up
 CARRY = 0.08  # m above the grasp height while carrying
 PLACE_CLEARANCE = 0.002  # released this much above where it was picked from the table
-SPEED = 0.2  # m/s of the fingertips
+SPEED = 0.12  # m/s of the fingertips
 TURN_RATE = 1.0  # rad/s
-MIN_SEGMENT = 0.3  # s
-GRIP_TIME = 0.6  # s to close, or open, with the arm still
+MIN_SEGMENT = 0.4  # s
+GRIP_TIME = 0.8  # s to close, or open, with the arm still
 OPEN = 0.085
 CLOSED = 0.0
 MIN_LFD_DISTANCE = 0.03  # m: shorter moves go straight
@@ -93,8 +93,9 @@ def _duration(a: RigidTransform, b: RigidTransform) -> float:
     return max(MIN_SEGMENT, dist / SPEED, turn / TURN_RATE)
 
 
-def schedule_move(move, arm, start_pose: RigidTransform, t0: float, q_seed) -> MoveSchedule | None:
-    """The move's pose and jaw schedule from `start_pose` at time t0, or None if IK fails."""
+def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
+    """The move's pose and jaw schedule, starting above the pick at time t0 (the arm gets
+    there in joint space first: see systems.lfd_source), or None if IK fails."""
     cls = load_catalogue()[move.label]
     pick_xy = grasp_point_xy(cls, move.pick[:2], move.pick[2])
     place_xy = grasp_point_xy(cls, move.place[:2], move.place[2])
@@ -106,7 +107,7 @@ def schedule_move(move, arm, start_pose: RigidTransform, t0: float, q_seed) -> M
     r_pick, r_place = top_down_rotation(a), top_down_rotation(b)
     up = lambda xy, h, r: RigidTransform(r, [xy[0], xy[1], z + h])
     path = lfd_path(pick_xy, place_xy)
-    keys = [start_pose, up(pick_xy, APPROACH, r_pick), up(pick_xy, 0.0, r_pick)]
+    keys = [up(pick_xy, APPROACH, r_pick), up(pick_xy, 0.0, r_pick)]
     times = [t0]
     for pose in keys[1:]:
         times.append(times[-1] + _duration(keys[len(times) - 1], pose))
@@ -123,7 +124,7 @@ def schedule_move(move, arm, start_pose: RigidTransform, t0: float, q_seed) -> M
         rot = r_pick.ToQuaternion().slerp(s, r_place.ToQuaternion())
         pose = RigidTransform(RotationMatrix(rot), [xy[0], xy[1], z + CARRY])
         keys.append(pose)
-        times.append(times[-1] + _duration(keys[-2], pose) * 0.5 + 0.05)
+        times.append(times[-1] + _duration(keys[-2], pose))
     place = up(place_xy, PLACE_CLEARANCE, r_place)
     keys.append(place)
     times.append(times[-1] + _duration(keys[-2], place))

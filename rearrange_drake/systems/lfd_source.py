@@ -1,14 +1,20 @@
-"""LfdTrajectorySource: executes plans as gripper pose and jaw schedules, and closes the loop.
+"""LfdTrajectorySource: executes plans as arm and jaw schedules, and closes the loop.
 
-Inputs: plan (Plan), <arm>.gripper_state and <arm>.state ([q, v]) per arm. Outputs per arm: <arm>.X_WG_desired
-(RigidTransform of the grasp frame, for DifferentialInverseKinematicsIntegrator) and
-<arm>.gripper_width; capture_request (a counter for PerceptionSystem) and done.
+Inputs: plan (Plan); per arm <arm>.gripper_state and <arm>.state ([q, v]).
+Outputs per arm: <arm>.X_WG_desired (grasp-frame pose for DifferentialInverseKinematicsIntegrator),
+<arm>.joint_command and <arm>.use_joint_command (free-space transits, in joint space),
+<arm>.gripper_width; and capture_request (a counter for PerceptionSystem), done.
+
+Free space is crossed in joint space (to an IK solution seeded from where the arm is), so no
+Cartesian path runs through a singularity; every contact phase (descend, grasp, lift, carry
+along the LfD path, place, release, retreat) is Cartesian, tracked by differential IK, which
+re-syncs to the measured joints while a joint-space transit runs.
 
 The loop: park every arm out of the camera's view -> raise capture_request -> wait for the plan
-made from that capture -> execute its moves one after another (planning.motion) -> park ->
-capture again; it ends when a plan is empty or max_rounds are spent. After each lift the jaws
-are checked: closed on nothing means the grasp failed; the arm lets go, backs off, and the next
-capture replans (a retry). Every output reads only state and time (no feedthrough).
+made from that capture -> execute its moves one after another -> park -> capture again; it ends
+when a plan is empty or max_rounds are spent. After each lift the jaws are checked: closed on
+nothing means the grasp failed; the arm lets go, parks, and the next capture replans (a retry).
+Every output reads only state and time (no direct feedthrough).
 """
 
 import dataclasses as dc
@@ -19,15 +25,18 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 from pydrake.trajectories import PiecewisePolynomial, PiecewisePose
 
-from rearrange_drake.models import load_catalogue
+from rearrange_drake.models import TABLE_HEIGHT, load_catalogue
+from rearrange_drake.planning.arm_model import solve_ik
 from rearrange_drake.planning.motion import OPEN, schedule_move
 from rearrange_drake.scene import Plan
 
 UPDATE_PERIOD = 0.02
 EMPTY_GRASP = 0.003  # m: jaws this close after a lift hold nothing
-PARK_HEIGHT_SPEED = 0.15  # m/s
 SETTLED_SPEED = 0.02  # rad/s: joints slower than this are still, the camera may look
 MAX_SETTLE = 5.0  # s waited at most for that after a park
+TRANSIT_SPEED_SHARE = 0.4  # of each joint's rated speed, in joint-space transits
+MIN_TRANSIT = 1.0  # s
+TRANSIT_HEIGHT = 0.25  # m above the table: joint-space transits pass this high
 
 
 @dc.dataclass(frozen=True)
@@ -44,6 +53,14 @@ class MoveRecord:
 
 
 @dc.dataclass(frozen=True)
+class ArmCommand:
+    joint: PiecewisePolynomial | None  # a joint-space transit, or None
+    joint_end: float  # the transit ends here; the Cartesian schedule takes over
+    pose: PiecewisePose
+    width: PiecewisePolynomial
+
+
+@dc.dataclass(frozen=True)
 class Execution:
     phase: str = "start"  # start | park | wait_plan | move | done
     round: int = 0
@@ -52,49 +69,71 @@ class Execution:
     queue: tuple = ()  # moves left in this round
     active: str = ""  # the arm moving now
     t_lift: float = -1.0  # when to check the active arm's grasp (-1: checked or none)
-    expected_width: float = 0.0
-    trajectories: tuple = ()  # ((arm, PiecewisePose, width PiecewisePolynomial), ...)
+    commands: tuple = ()  # ((arm, ArmCommand), ...)
     records: tuple = ()
     retries: int = 0
     reason: str = ""  # why execution ended
 
-    def trajectory(self, arm: str):
-        for name, pose, width in self.trajectories:
+    def command(self, arm: str) -> ArmCommand:
+        for name, command in self.commands:
             if name == arm:
-                return pose, width
+                return command
         raise KeyError(arm)
 
-    def with_trajectory(self, arm: str, pose, width) -> "Execution":
-        rest = tuple(t for t in self.trajectories if t[0] != arm)
-        return dc.replace(self, trajectories=rest + ((arm, pose, width),))
+    def with_command(self, arm: str, command: ArmCommand) -> "Execution":
+        rest = tuple(c for c in self.commands if c[0] != arm)
+        return dc.replace(self, commands=rest + ((arm, command),))
 
 
-def _hold(pose: RigidTransform, t: float, width: float = OPEN):
-    return (PiecewisePose.MakeLinear([t, t + 1.0], [pose, pose]),
-            PiecewisePolynomial.ZeroOrderHold([t, t + 1.0], np.array([[width, width]])))
+def _hold_pose(pose: RigidTransform, t: float) -> PiecewisePose:
+    return PiecewisePose.MakeLinear([t, t + 1.0], [pose, pose])
 
 
-def _park_trajectory(start: RigidTransform, park: RigidTransform, t: float):
-    """Straight up to the park height first, then across: never sweeps low over the table."""
-    up = RigidTransform(start.rotation(), [*start.translation()[:2], park.translation()[2]])
-    rise = max(0.3, abs(park.translation()[2] - start.translation()[2]) / PARK_HEIGHT_SPEED)
-    across = max(0.5, float(np.linalg.norm(park.translation() - up.translation())) /
-                 PARK_HEIGHT_SPEED)
-    times = [t, t + rise, t + rise + across]
-    pose = PiecewisePose.MakeLinear(times, [start, up, park])
-    width = PiecewisePolynomial.ZeroOrderHold([t, times[-1] + 1], np.array([[OPEN, OPEN]]))
-    return pose, width, times[-1]
+def _constant_width(t: float, width: float = OPEN) -> PiecewisePolynomial:
+    return PiecewisePolynomial.ZeroOrderHold([t, t + 1.0], np.array([[width, width]]))
+
+
+def _transit(waypoints, t0: float, v_max) -> tuple[PiecewisePolynomial, float]:
+    """A smooth joint-space move through waypoints (zero end velocities) and its end time."""
+    times = [t0]
+    for a, b in zip(waypoints, waypoints[1:]):
+        times.append(times[-1] + max(MIN_TRANSIT / 2, float(
+            np.max(np.abs(b - a) / (TRANSIT_SPEED_SHARE * v_max)))))
+    traj = PiecewisePolynomial.CubicWithContinuousSecondDerivatives(
+        times, np.column_stack(waypoints), np.zeros(len(waypoints[0])),
+        np.zeros(len(waypoints[0])))
+    return traj, times[-1]
+
+
+def _high_waypoints(model, q_now, target: RigidTransform, q_target) -> list:
+    """q_now -> straight up to TRANSIT_HEIGHT -> over the target at that height -> q_target:
+    a joint-space transit that stays clear of the table and of what stands on it."""
+    here = model.grasp_pose(q_now)
+    z = TABLE_HEIGHT + TRANSIT_HEIGHT
+    waypoints = [q_now]
+    for pose in (RigidTransform(here.rotation(), [*here.translation()[:2], z]),
+                 RigidTransform(target.rotation(), [*target.translation()[:2], z])):
+        if pose.translation()[2] <= max(here.translation()[2], target.translation()[2]):
+            continue  # already at least this high
+        q = solve_ik(model, pose, waypoints[-1])
+        if q is not None:
+            waypoints.append(q)
+    waypoints.append(q_target)
+    return waypoints
+
+
+def _clamp(t: float, traj) -> float:
+    return min(max(t, traj.start_time()), traj.end_time())
 
 
 class LfdTrajectorySource(LeafSystem):
-    def __init__(self, arms: dict, park_poses: dict, start_poses: dict, max_rounds: int = 3,
-                 hides_table=None, period: float = UPDATE_PERIOD):
+    def __init__(self, arms: dict, park_poses: dict, max_rounds: int = 3, hides_table=None,
+                 period: float = UPDATE_PERIOD):
         """arms: name -> ArmModel (control plants); park_poses: name -> [RigidTransform]
-        candidate grasp-frame poses out of the camera's view; start_poses: name -> the
-        grasp frame at home; hides_table(arm, q) -> how much of the table the arm hides."""
+        candidate grasp-frame poses out of the camera's view; hides_table(arm, q) -> how much
+        of the table the arm hides from the camera at q."""
         super().__init__()
-        self._arms, self._park, self._start = arms, park_poses, start_poses
-        self._hides_table = hides_table
+        self._arms, self._park, self._hides_table = arms, park_poses, hides_table
         self._max_rounds = max_rounds
         self._plan = self.DeclareAbstractInputPort("plan", AbstractValue.Make(Plan((), 0)))
         self._grip = {a: self.DeclareVectorInputPort(f"{a}.gripper_state", 2) for a in arms}
@@ -102,18 +141,29 @@ class LfdTrajectorySource(LeafSystem):
             f"{a}.state", m.plant.num_positions() + m.plant.num_velocities())
             for a, m in arms.items()}
         initial = Execution()
-        for arm in arms:
-            initial = initial.with_trajectory(arm, *_hold(start_poses[arm], 0.0))
+        for name, arm in arms.items():
+            home_pose = arm.grasp_pose(arm.home)
+            hold = PiecewisePolynomial.ZeroOrderHold([0.0, 1.0], np.column_stack([arm.home] * 2))
+            initial = initial.with_command(name, ArmCommand(hold, 0.0, _hold_pose(home_pose, 0.0),
+                                                            _constant_width(0.0)))
         self._state = self.DeclareAbstractState(AbstractValue.Make(initial))
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
         ticket = {self.abstract_state_ticket(self._state), self.time_ticket()}
-        for arm in arms:
+        for name, arm in arms.items():
+            nq = arm.plant.num_positions()
             self.DeclareAbstractOutputPort(
-                f"{arm}.X_WG_desired", lambda: AbstractValue.Make(RigidTransform()),
-                lambda c, o, arm=arm: o.set_value(self._pose(c, arm)), prerequisites_of_calc=ticket)
+                f"{name}.X_WG_desired", lambda: AbstractValue.Make(RigidTransform()),
+                lambda c, o, a=name: o.set_value(self._pose(c, a)), prerequisites_of_calc=ticket)
             self.DeclareVectorOutputPort(
-                f"{arm}.gripper_width", 1, lambda c, o, arm=arm: o.SetFromVector(
-                    [self._width(c, arm)]), prerequisites_of_calc=ticket)
+                f"{name}.joint_command", nq, lambda c, o, a=name: o.SetFromVector(
+                    self._joints(c, a)), prerequisites_of_calc=ticket)
+            self.DeclareAbstractOutputPort(
+                f"{name}.use_joint_command", lambda: AbstractValue.Make(False),
+                lambda c, o, a=name: o.set_value(self._joint_mode(c, a)),
+                prerequisites_of_calc=ticket)
+            self.DeclareVectorOutputPort(
+                f"{name}.gripper_width", 1, lambda c, o, a=name: o.SetFromVector(
+                    [self._width(c, a)]), prerequisites_of_calc=ticket)
         self.DeclareVectorOutputPort("capture_request", 1, lambda c, o: o.SetFromVector(
             [self.execution(c).capture]), prerequisites_of_calc=ticket)
         self.DeclareVectorOutputPort("done", 1, lambda c, o: o.SetFromVector(
@@ -124,24 +174,34 @@ class LfdTrajectorySource(LeafSystem):
     def execution(self, context) -> Execution:
         return context.get_abstract_state(self._state).get_value()
 
+    def _joint_mode(self, context, arm) -> bool:
+        command = self.execution(context).command(arm)
+        return command.joint is not None and context.get_time() < command.joint_end
+
     def _pose(self, context, arm) -> RigidTransform:
-        pose, _ = self.execution(context).trajectory(arm)
-        t = min(max(context.get_time(), pose.start_time()), pose.end_time())
-        return RigidTransform(pose.GetPose(t).GetAsMatrix4())
+        pose = self.execution(context).command(arm).pose
+        return RigidTransform(pose.GetPose(_clamp(context.get_time(), pose)).GetAsMatrix4())
+
+    def _joints(self, context, arm) -> np.ndarray:
+        command = self.execution(context).command(arm)
+        if command.joint is None:
+            return self._arms[arm].home
+        return command.joint.value(_clamp(context.get_time(), command.joint))[:, 0]
 
     def _width(self, context, arm) -> float:
-        _, width = self.execution(context).trajectory(arm)
-        t = min(max(context.get_time(), width.start_time()), width.end_time())
-        return float(width.value(t)[0, 0])
+        width = self.execution(context).command(arm).width
+        return float(width.value(_clamp(context.get_time(), width))[0, 0])
 
     # ------------------------------------------------------------ the loop
 
     def _update(self, context, state) -> None:
         ex = self.execution(context)
-        t = context.get_time()
-        new = self._step(ex, t, context)
+        new = self._step(ex, context.get_time(), context)
         if new is not ex:
             state.get_mutable_abstract_state(self._state).set_value(new)
+
+    def _q(self, arm: str, context) -> np.ndarray:
+        return self._arm_state[arm].Eval(context)[:self._arms[arm].plant.num_positions()]
 
     def _settled(self, context) -> bool:
         for arm, port in self._arm_state.items():
@@ -150,16 +210,10 @@ class LfdTrajectorySource(LeafSystem):
                 return False
         return True
 
-    def _current_pose(self, ex: Execution, arm: str, t: float) -> RigidTransform:
-        pose, _ = ex.trajectory(arm)
-        return RigidTransform(pose.GetPose(min(t, pose.end_time())).GetAsMatrix4())
-
-    def _park_pose(self, arm: str, context) -> RigidTransform:
-        """Of the arm's park candidates, the one that, reached from its current joints (the
-        branch differential IK follows), hides least of the table."""
-        from rearrange_drake.planning.arm_model import solve_ik
+    def _park_target(self, arm: str, q_now) -> tuple[RigidTransform, np.ndarray]:
+        """Of the arm's park candidates, the one reachable from its current joints that hides
+        least of the table, with its joints."""
         model = self._arms[arm]
-        q_now = self._arm_state[arm].Eval(context)[:model.plant.num_positions()]
         best = None
         for pose in self._park[arm]:
             q = solve_ik(model, pose, q_now)
@@ -167,18 +221,23 @@ class LfdTrajectorySource(LeafSystem):
                 continue
             score = self._hides_table(model, q) if self._hides_table else 0
             if best is None or score < best[0]:
-                best = (score, pose)
+                best = (score, pose, q)
             if score == 0:
                 break
-        return best[1] if best else self._park[arm][0]
+        if best is None:
+            return model.grasp_pose(model.home), model.home
+        return best[1], best[2]
 
-    def _park_all(self, ex: Execution, t: float, context=None) -> Execution:
+    def _park_all(self, ex: Execution, t: float, context) -> Execution:
         end = t
-        for arm in self._arms:
-            target = self._park_pose(arm, context) if context is not None else self._park[arm][0]
-            pose, width, t_end = _park_trajectory(self._current_pose(ex, arm, t), target, t)
-            ex = ex.with_trajectory(arm, pose, width)
-            end = max(end, t_end)
+        for name, model in self._arms.items():
+            q_now = self._q(name, context)
+            pose, q_park = self._park_target(name, q_now)
+            joint, joint_end = _transit(_high_waypoints(model, q_now, pose, q_park), t,
+                                        model.plant.GetVelocityUpperLimits())
+            ex = ex.with_command(name, ArmCommand(joint, joint_end, _hold_pose(pose, joint_end),
+                                                  _constant_width(t)))
+            end = max(end, joint_end)
         return dc.replace(ex, phase="park", t_end=end, active="", t_lift=-1.0)
 
     def _step(self, ex: Execution, t: float, context) -> Execution:
@@ -199,38 +258,45 @@ class LfdTrajectorySource(LeafSystem):
                 return dc.replace(ex, phase="done", reason="every object is within tolerance"
                                   if not plan.unmovable else "nothing more can be moved")
             if ex.round >= self._max_rounds:
-                return dc.replace(ex, phase="done", reason=f"max_rounds ({self._max_rounds}) spent")
+                return dc.replace(ex, phase="done",
+                                  reason=f"max_rounds ({self._max_rounds}) spent")
             ex = dc.replace(ex, round=ex.round + 1, queue=plan.moves)
             return self._next_move(ex, t, context)
         if ex.phase == "move":
             if ex.t_lift >= 0 and t >= ex.t_lift:
-                width = self._grip[ex.active].Eval(context)[0]
-                grasped = bool(width > EMPTY_GRASP)
+                grasped = bool(self._grip[ex.active].Eval(context)[0] > EMPTY_GRASP)
                 records = ex.records[:-1] + (dc.replace(ex.records[-1], grasped=grasped),)
                 ex = dc.replace(ex, t_lift=-1.0, records=records)
                 if not grasped:  # let go, back off, look again: the next round retries
-                    ex = dc.replace(ex, retries=ex.retries + 1, queue=())
-                    return self._park_all(ex, t, context)
+                    return self._park_all(dc.replace(ex, retries=ex.retries + 1, queue=()),
+                                          t, context)
             if t < ex.t_end:
                 return ex
-            return self._next_move(ex, t, context) if ex.queue else self._park_all(ex, t, context)
+            return self._next_move(ex, t, context) if ex.queue else \
+                self._park_all(ex, t, context)
         raise RuntimeError(f"unknown phase {ex.phase}")  # a bug, not an input
 
     def _next_move(self, ex: Execution, t: float, context) -> Execution:
         queue = list(ex.queue)
         while queue:  # bounded by the plan's length
             move = queue.pop(0)
-            arm = self._arms[move.arm]
-            start = self._current_pose(ex, move.arm, t)
-            schedule = schedule_move(move, arm, start, t, arm.home)
-            if schedule is None:  # IK failed here after all: skip it, the next round replans
+            model = self._arms[move.arm]
+            q_now = self._q(move.arm, context)
+            probe = schedule_move(move, model, 0.0, q_now)
+            if probe is None:  # IK fails here after all: skip it, the next round replans
                 continue
+            q_above = solve_ik(model, probe.poses[0], q_now)
+            if q_above is None:
+                continue
+            joint, joint_end = _transit(_high_waypoints(model, q_now, probe.poses[0], q_above), t,
+                                        model.plant.GetVelocityUpperLimits())
+            schedule = schedule_move(move, model, joint_end, q_above)
+            command = ArmCommand(joint, joint_end, schedule.pose_trajectory(),
+                                 schedule.width_trajectory())
             record = MoveRecord(ex.round, move.object_index, move.label, move.arm, move.buffer,
                                 t, schedule.end, None, tuple(map(tuple, schedule.path_xy)))
-            ex = ex.with_trajectory(move.arm, schedule.pose_trajectory(),
-                                    schedule.width_trajectory())
+            ex = ex.with_command(move.arm, command)
             return dc.replace(ex, phase="move", queue=tuple(queue), t_end=schedule.end,
                               active=move.arm, t_lift=schedule.t_lift,
-                              expected_width=load_catalogue()[move.label].grasp.width,
                               records=ex.records + (record,))
         return self._park_all(dc.replace(ex, queue=()), t, context)

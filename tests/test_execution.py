@@ -1,0 +1,121 @@
+"""Execution: plans (order, arms, what cannot move), move schedules, and the diagram embedded
+in a user's own simulation."""
+
+import math
+
+import numpy as np
+import pytest
+
+from rearrange_drake.models import TABLE_HEIGHT
+from rearrange_drake.planning.arm_model import make_arm_model
+from rearrange_drake.planning.motion import APPROACH, CARRY, schedule_move
+from rearrange_drake.planning.planner import Reach, make_plan
+from rearrange_drake.scene import (GoalScene, GoalSlot, Move, ObjectObservation, OrientedBox,
+                                   SceneObservation)
+from rearrange_drake.station import base_pose
+from rearrange_drake.scenario import RobotSpec
+
+UR3 = RobotSpec(kind="ur3", name="ur3", base_xyz=[0.0, -0.42, 0.75], base_yaw_deg=90)
+
+
+@pytest.fixture(scope="module")
+def ur3():
+    return make_arm_model("ur3", "ur3", base_pose(UR3))
+
+
+def _obj(k, label, xy, yaw):
+    return ObjectObservation(label, k, None, OrientedBox((0, 0), (1, 1), 0), (0, 0), "up", xy,
+                             0.76, yaw, xy, yaw + math.pi / 2, (0.19, 0.02), 0.01, False, 1.0)
+
+
+def _scene(objects, slots, assignment):
+    obs = SceneObservation(tuple(objects), 1, 0.0, None, TABLE_HEIGHT)
+    goal = GoalScene(tuple(slots), tuple(assignment), 1, "", "", (), 0, 1.0)
+    return obs, goal
+
+
+def test_plan_orders_assigns_and_skips_tidy_objects(ur3):
+    objects = [_obj(0, "fork", (-0.15, -0.15), 0.5), _obj(1, "knife", (0.06, -0.12), 2.0),
+               _obj(2, "spoon", (0.15, -0.25), math.pi / 2)]
+    slots = [GoalSlot("fork", (-0.05, -0.18), math.pi / 2), GoalSlot("knife", (0.0, -0.18),
+                                                                     math.pi / 2),
+             GoalSlot("spoon", (0.15, -0.25), math.pi / 2)]
+    obs, goal = _scene(objects, slots, [0, 1, 2])
+    plan = make_plan(obs, goal, Reach([ur3]))
+    assert [m.label for m in plan.moves] == ["fork", "knife"]  # the spoon is already tidy
+    assert all(m.arm == "ur3" and not m.buffer for m in plan.moves)
+    assert plan.moves[0].place == (-0.05, -0.18, math.pi / 2) and not plan.unmovable
+
+
+def test_goal_out_of_reach_is_reported_and_the_rest_planned(ur3):
+    objects = [_obj(0, "fork", (-0.15, -0.15), 0.5), _obj(1, "knife", (0.06, -0.12), 2.0)]
+    slots = [GoalSlot("fork", (0.45, 0.30), 0.0), GoalSlot("knife", (0.0, -0.18), math.pi / 2)]
+    obs, goal = _scene(objects, slots, [0, 1])
+    plan = make_plan(obs, goal, Reach([ur3]))
+    assert [m.label for m in plan.moves] == ["knife"]
+    assert plan.unmovable == ((0, "fork", "no arm reaches its goal"),)
+
+
+def test_swap_in_a_plan_uses_a_buffer(ur3):
+    objects = [_obj(0, "knife", (-0.08, -0.18), math.pi / 2), _obj(1, "knife", (0.08, -0.18),
+                                                                   math.pi / 2)]
+    # Force the swap: knife 0 to knife 1's place and back (an assignment made elsewhere).
+    slots = [GoalSlot("knife", (0.08, -0.18), math.pi / 2 + 0.5),
+             GoalSlot("knife", (-0.08, -0.18), math.pi / 2 + 0.5)]
+    obs, goal = _scene(objects, slots, [0, 1])
+    plan = make_plan(obs, goal, Reach([ur3]))
+    assert [m.buffer for m in plan.moves].count(True) == 1 and len(plan.moves) == 3
+
+
+def test_invalid_goal_gives_an_empty_plan_with_the_reason():
+    obs, _ = _scene([_obj(0, "fork", (0, 0), 0)], [], [-1])
+    goal = GoalScene((), (-1,), 1, "", "", (), -1, 0.0, None, "no imagined scene holds it")
+    plan = make_plan(obs, goal, Reach([]))
+    assert plan.done and plan.unmovable == ((0, "fork", "no imagined scene holds it"),)
+
+
+def test_move_schedule_shape(ur3):
+    move = Move(0, "knife", "ur3", (0.06, -0.12, 2.0), (0.0, -0.2, math.pi / 2), False)
+    s = schedule_move(move, ur3, 5.0, ur3.home)
+    assert s is not None and s.times[0] == 5.0 and np.all(np.diff(s.times) > 0)
+    z = np.array([p.translation()[2] for p in s.poses])
+    grasp_z = TABLE_HEIGHT + 0.003
+    assert z[0] == pytest.approx(grasp_z + APPROACH)  # starts above the pick
+    assert z.min() == pytest.approx(grasp_z, abs=1e-9)  # down to the fingertip height
+    assert np.isclose(z, grasp_z + CARRY).sum() >= 10  # carried along the LfD path
+    assert s.widths == [0.085, 0.0, 0.085]  # open, closed on the object, open to release
+    assert s.width_times[1] < s.t_lift < s.width_times[2]
+    # The jaws turn by exactly the object's yaw change.
+    first, last = s.poses[0].rotation(), s.poses[-1].rotation()
+    turn = math.atan2(last.col(1)[1], last.col(1)[0]) - math.atan2(first.col(1)[1],
+                                                                   first.col(1)[0])
+    assert math.remainder(turn - (math.pi / 2 - 2.0), 2 * math.pi) == pytest.approx(0, abs=1e-6)
+
+
+def test_embedding_in_a_users_diagram():
+    """A user's own DiagramBuilder: the station, one system of theirs, add_rearrangement."""
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import VectorLogSink
+    from rearrange_drake.rearrangement import add_rearrangement
+    from rearrange_drake.scenario import load_scenario
+    from rearrange_drake.station import make_station
+    from conftest import ROOT
+
+    scenario = load_scenario(ROOT / "scenarios" / "cutlery_ur3.yaml")
+    station = make_station(scenario)
+    builder = DiagramBuilder()
+    builder.AddSystem(station.diagram)
+    rearrangement = add_rearrangement(builder, station)
+    logger = builder.AddSystem(VectorLogSink(1))  # the user's own system
+    builder.Connect(rearrangement.source.GetOutputPort("capture_request"),
+                    logger.get_input_port())
+    simulator = Simulator(builder.Build())
+    rearrangement.initialize(simulator.get_mutable_context())
+    simulator.AdvanceTo(4.0)
+    context = simulator.get_context()
+    log = logger.FindLog(context)
+    assert log.data()[0, -1] >= 1  # the arms parked and the camera was asked to look
+    goal = rearrangement.imagination.GetOutputPort("goal").Eval(
+        rearrangement.imagination.GetMyContextFromRoot(context))
+    assert goal.valid and len(goal.slots) == 4
