@@ -11,4 +11,4 @@ objects:
   - {label: spoon, xy: [0.18, -0.24], yaw_deg: 250}
   - {label: fork, xy: [-0.05, -0.21], yaw_deg: 80}
 simulation:
-  duration: 2.0
+  duration: 120.0

@@ -13,4 +13,4 @@ objects:
   - {label: remote, xy: [0.17, 0.22], yaw_deg: 100}
   - {label: cup, xy: [-0.30, 0.25], yaw_deg: 60}
 simulation:
-  duration: 2.0
+  duration: 120.0

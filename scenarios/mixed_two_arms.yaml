@@ -16,4 +16,4 @@ objects:
   - {label: cell phone, xy: [0.20, 0.15], yaw_deg: 30}
   - {label: book, xy: [0.00, 0.05], yaw_deg: 80}
 simulation:
-  duration: 2.0
+  duration: 120.0
