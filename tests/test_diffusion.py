@@ -3,7 +3,6 @@
 images run on into selection."""
 
 import json
-from collections import Counter
 
 import numpy as np
 import pytest

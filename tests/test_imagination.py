@@ -7,9 +7,9 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from rearrange_drake.imagination.imagine import (Candidate, Judged, ProceduralImaginer,
+from rearrange_drake.imagination.imagine import (Judged, ProceduralImaginer,
                                                  categorize, goal_extraction_errors, imagine_goal,
-                                                 rematch, select)
+                                                 select)
 from rearrange_drake.imagination.inpaint import load_backgrounds, remove_objects
 from rearrange_drake.imagination.layouts import Slot, _corners, propose_layout
 from rearrange_drake.imagination.matching import assign

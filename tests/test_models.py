@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from pydrake.multibody.plant import MultibodyPlant
 
-from rearrange_drake.models import MODELS_DIR, load_catalogue
+from rearrange_drake.models import load_catalogue
 from rearrange_drake.station import GRIPPER_URL, TABLE_URL, new_parser
 from rearrange_drake.robots import TIAGO, UR3
 

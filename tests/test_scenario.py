@@ -4,7 +4,6 @@ the file and the key; the CLI turns it into exit code 2 without a traceback."""
 import subprocess
 import sys
 
-import numpy as np
 import pytest
 
 from rearrange_drake.geometry import obbs_overlap

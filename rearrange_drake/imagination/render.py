@@ -1,7 +1,6 @@
 """Renders layouts with the scene's own camera model, so that perception reads an imagined
 scene exactly as it reads the real one (colour, depth and labels, all registered)."""
 
-import math
 from collections import Counter
 
 import numpy as np

@@ -9,7 +9,6 @@ import dataclasses as dc
 import functools
 import math
 
-import cv2
 import numpy as np
 
 from rearrange_drake.geometry import rotation_2d

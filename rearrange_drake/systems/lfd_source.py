@@ -25,7 +25,7 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 from pydrake.trajectories import PiecewisePolynomial, PiecewisePose
 
-from rearrange_drake.models import TABLE_HEIGHT, load_catalogue
+from rearrange_drake.models import TABLE_HEIGHT
 from rearrange_drake.planning.arm_model import solve_ik
 from rearrange_drake.planning.motion import OPEN, schedule_move
 from rearrange_drake.scene import Plan
