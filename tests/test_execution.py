@@ -83,7 +83,7 @@ def test_move_schedule_shape(ur3):
     assert z[0] == pytest.approx(grasp_z + APPROACH)  # starts above the pick
     assert z.min() == pytest.approx(grasp_z, abs=1e-9)  # down to the fingertip height
     assert np.isclose(z, grasp_z + CARRY).sum() >= 10  # carried along the LfD path
-    assert s.widths == [0.085, 0.0, 0.085]  # open, closed on the object, open to release
+    assert s.widths == [0.05, 0.0, 0.05]  # open (knife 20 mm + margin), closed, open again
     assert s.width_times[1] < s.t_lift < s.width_times[2]
     # The jaws turn by exactly the object's yaw change.
     first, last = s.poses[0].rotation(), s.poses[-1].rotation()
@@ -119,3 +119,14 @@ def test_embedding_in_a_users_diagram():
     goal = rearrangement.imagination.GetOutputPort("goal").Eval(
         rearrangement.imagination.GetMyContextFromRoot(context))
     assert goal.valid and len(goal.slots) == 4
+
+
+def test_an_empty_goal_slot_is_reported_not_done(ur3):
+    objects = [_obj(0, "fork", (-0.05, -0.18), math.pi / 2)]
+    slots = [GoalSlot("fork", (-0.05, -0.18), math.pi / 2), GoalSlot("fork", (0.05, -0.18),
+                                                                     math.pi / 2)]
+    obs, goal = _scene(objects, slots, [0])
+    plan = make_plan(obs, goal, Reach([ur3]))
+    assert plan.done  # nothing that can be seen needs to move ...
+    assert plan.unmovable == ((-1, "fork", "its goal slot is empty and no such object is seen "
+                                           "on the table"),)  # ... but one fork is missing

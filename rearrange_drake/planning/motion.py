@@ -29,6 +29,8 @@ MIN_SEGMENT = 0.4  # s
 GRIP_TIME = 0.8  # s to close, or open, with the arm still
 OPEN = 0.085
 CLOSED = 0.0
+JAW_MARGIN = 0.03  # m: around an object the jaws open only its grasp width plus this, so the
+# fingers do not come down on a neighbour a tidy layout placed a few centimetres away
 MIN_LFD_DISTANCE = 0.03  # m: shorter moves go straight
 PATH_POINTS = 25  # LfD path samples kept for the schedule
 
@@ -134,5 +136,6 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
     retreat = up(place_xy, APPROACH, r_place)
     keys.append(retreat)
     times.append(times[-1] + _duration(place, retreat))
-    widths = ([t0, t_close, t_open], [OPEN, CLOSED, OPEN])
+    opening = min(OPEN, cls.grasp.width + JAW_MARGIN)
+    widths = ([t0, t_close, t_open], [opening, CLOSED, opening])
     return MoveSchedule(times, keys, *widths, np.array(path), t_lift)

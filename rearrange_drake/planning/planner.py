@@ -105,6 +105,12 @@ def make_plan(observation, goal, reach: Reach, tol: Tolerance = Tolerance()) -> 
         moves.append(Move(int(m.name), label, _nearest(arms, reach, m.frm), tuple(m.frm),
                           tuple(m.to), m.buffer))
     unmovable += [(int(n), labels[n], why) for n, why in order.unmovable.items()]
+    # A slot no observed object fills: something was not seen (occluded, knocked out of view).
+    filled = {j for j in goal.assignment if j >= 0}
+    for j, slot in enumerate(goal.slots):
+        if j not in filled:
+            unmovable.append((-1, slot.label, "its goal slot is empty and no such object is "
+                                              "seen on the table"))
     return Plan(tuple(moves), observation.capture_id, tuple(sorted(unmovable)))
 
 
