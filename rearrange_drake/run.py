@@ -18,6 +18,7 @@ from rearrange_drake.scenario import Scenario
 from rearrange_drake.station import Station, make_station
 
 PROGRESS_STEP = 0.1  # simulated seconds between progress updates
+LOG_EVERY = 10.0  # simulated seconds between progress lines when stderr is not a terminal
 
 
 class Progress:
@@ -28,14 +29,19 @@ class Progress:
         self.enabled = enabled
         self._tty = getattr(self.stream, "isatty", lambda: False)()
         self._last_line = ""
+        self._last_status, self._last_time = None, -1e9
 
     def stage(self, text: str) -> None:
         self._emit(f"[{text}]", final=True)
 
     def sim(self, t: float, duration: float, status: str = "") -> None:
         extra = f"  ({status})" if status else ""
-        self._emit(f"[simulate] t = {t:5.2f} / {duration:.2f} s{extra}",
-                   final=t >= duration or status.startswith("done"))
+        final = t >= duration or status.startswith("done")
+        if not self._tty and not final and status == self._last_status and \
+                t - self._last_time < LOG_EVERY:
+            return  # a log file gets a line per change of stage, or every LOG_EVERY s
+        self._last_status, self._last_time = status, t
+        self._emit(f"[simulate] t = {t:5.2f} / {duration:.2f} s{extra}", final=final)
 
     def _emit(self, line: str, final: bool) -> None:
         if not self.enabled:
