@@ -21,11 +21,13 @@ from rearrange_drake.planning.arm_model import solve_ik, top_down_rotation
 from rearrange_drake.planning.grasp import fingertip_height, grasp_point_xy
 
 APPROACH = 0.10  # m above the grasp, on the way down and up
-CARRY = 0.08  # m above the grasp height while carrying
+CARRY = 0.12  # m above the grasp height while carrying: a long object tilting in the jaws
+# (a knife held by its handle) must clear its neighbours with its tip
 PLACE_CLEARANCE = 0.002  # released this much above where it was picked from the table
 SPEED = 0.12  # m/s of the fingertips
 TURN_RATE = 1.0  # rad/s
 MIN_SEGMENT = 0.4  # s
+SET_DOWN_SLOWDOWN = 2.5  # the last descent takes this many times its usual duration
 GRIP_TIME = 0.8  # s to close, or open, with the arm still
 OPEN = 0.085
 CLOSED = 0.0
@@ -129,7 +131,8 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
         times.append(times[-1] + _duration(keys[-2], pose))
     place = up(place_xy, PLACE_CLEARANCE, r_place)
     keys.append(place)
-    times.append(times[-1] + _duration(keys[-2], place))
+    # Set down slowly: a long object swinging in the jaws settles before it touches.
+    times.append(times[-1] + SET_DOWN_SLOWDOWN * _duration(keys[-2], place))
     t_open = times[-1]
     keys.append(place)
     times.append(t_open + GRIP_TIME)
