@@ -69,7 +69,17 @@ def _rays(camera: CameraModel) -> np.ndarray:
         p_c = np.stack([(u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy,
                         np.ones(u.shape)], axis=-1)
         _RAY_CACHE.clear()  # one camera at a time is the common case
-        _RAY_CACHE[key] = np.ascontiguousarray(p_c @ camera.X_WC[:3, :3].T, dtype=np.float32)
+        rays = np.ascontiguousarray(p_c @ camera.X_WC[:3, :3].T, dtype=np.float32)
+        _RAY_CACHE[key] = rays
+        # Each axis contiguous too: whole-image arithmetic on a strided view is ~3x slower.
+        _RAY_CACHE[key + ("axes",)] = tuple(np.ascontiguousarray(rays[..., k]) for k in range(3))
+    return _RAY_CACHE[key]
+
+
+def _ray_axes(camera: CameraModel):
+    _rays(camera)
+    key = (camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy,
+           camera.X_WC.tobytes(), "axes")
     return _RAY_CACHE[key]
 
 
@@ -85,8 +95,9 @@ def find_table(depth: np.ndarray, camera: CameraModel) -> TableView:
                               f"{camera.width}x{camera.height}")
     d = np.where(np.isfinite(depth) & (depth > 0), depth, np.nan).astype(np.float32)
     rays = _rays(camera)
+    rx, ry, rz = _ray_axes(camera)
     t = camera.X_WC[:3, 3]
-    z = rays[..., 2] * d + t[2]
+    z = rz * d + np.float32(t[2])
     valid = np.isfinite(z)
     if valid.sum() < 100:
         raise PerceptionError("depth image has no valid pixels")
@@ -111,8 +122,8 @@ def find_table(depth: np.ndarray, camera: CameraModel) -> TableView:
         raise PerceptionError("no table in view: the dominant surface is not horizontal")
     # height = z - (a x + b y + c), with x, y, z linear in depth along each pixel's ray.
     a, b, c = plane
-    height = d * (rays[..., 2] - a * rays[..., 0] - b * rays[..., 1]) + \
-        (t[2] - a * t[0] - b * t[1] - c)
+    height = d * (rz - np.float32(a) * rx - np.float32(b) * ry) + \
+        np.float32(t[2] - a * t[0] - b * t[1] - c)
     inliers = (valid & (np.abs(height) < PLANE_BAND)).astype(np.uint8)
     table_mask = _outline(inliers)
     foreground = table_mask & valid & (height > MIN_HEIGHT) & (height < MAX_HEIGHT)
