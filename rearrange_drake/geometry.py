@@ -7,11 +7,6 @@ import numpy as np
 TWO_PI = 2 * math.pi
 
 
-def wrap_to_pi(angle: float) -> float:
-    """The same angle in [-pi, pi)."""
-    return (angle + math.pi) % TWO_PI - math.pi
-
-
 def yaw_error(yaw: float, target: float, period: float = TWO_PI) -> float:
     """Smallest |yaw - target| modulo a symmetry period (2*pi none, pi for 180 deg, 0 full)."""
     if period <= 0:

@@ -15,7 +15,7 @@ import numpy as np
 import yaml
 
 from rearrange_drake.geometry import inside_rectangle, obb_corners, obbs_overlap
-from rearrange_drake.models import TABLE_HEIGHT, TABLE_SIZE, load_catalogue
+from rearrange_drake.models import TABLE_SIZE, load_catalogue
 from rearrange_drake.robots import ARM_KINDS
 
 
@@ -455,6 +455,3 @@ def _place_random_objects(scenario: Scenario, counts: dict[str, int]) -> None:
     scenario.objects = placed
     _check_unique_names(scenario.objects, src)
 
-
-def table_top_z() -> float:
-    return TABLE_HEIGHT

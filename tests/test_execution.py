@@ -130,3 +130,12 @@ def test_an_empty_goal_slot_is_reported_not_done(ur3):
     assert plan.done  # nothing that can be seen needs to move ...
     assert plan.unmovable == ((-1, "fork", "its goal slot is empty and no such object is seen "
                                            "on the table"),)  # ... but one fork is missing
+
+
+def test_shifted_schedule_keeps_its_shape(ur3):
+    move = Move(0, "knife", "ur3", (0.06, -0.12, 2.0), (0.0, -0.2, math.pi / 2), False)
+    s = schedule_move(move, ur3, 0.0, ur3.home)
+    later = s.shifted(3.5)
+    np.testing.assert_allclose(later.times, np.array(s.times) + 3.5)
+    np.testing.assert_allclose(later.width_times, np.array(s.width_times) + 3.5)
+    assert later.t_lift == pytest.approx(s.t_lift + 3.5) and later.poses == s.poses

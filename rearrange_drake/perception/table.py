@@ -60,8 +60,10 @@ class TableView:
 PIXEL_CENTRE_OFFSET = 0.5
 
 
-def _rays(camera: CameraModel) -> np.ndarray:
-    """Per pixel, the world displacement per metre of depth (H, W, 3); cached per camera."""
+def _ray_entry(camera: CameraModel):
+    """(rays (H, W, 3), (rx, ry, rz)) for a camera, cached: per pixel, the world displacement
+    per metre of depth, and each axis contiguous too (whole-image arithmetic on a strided view
+    is ~3x slower)."""
     key = (camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy,
            camera.X_WC.tobytes())
     if key not in _RAY_CACHE:
@@ -70,17 +72,16 @@ def _rays(camera: CameraModel) -> np.ndarray:
                         np.ones(u.shape)], axis=-1)
         _RAY_CACHE.clear()  # one camera at a time is the common case
         rays = np.ascontiguousarray(p_c @ camera.X_WC[:3, :3].T, dtype=np.float32)
-        _RAY_CACHE[key] = rays
-        # Each axis contiguous too: whole-image arithmetic on a strided view is ~3x slower.
-        _RAY_CACHE[key + ("axes",)] = tuple(np.ascontiguousarray(rays[..., k]) for k in range(3))
+        _RAY_CACHE[key] = (rays, tuple(np.ascontiguousarray(rays[..., k]) for k in range(3)))
     return _RAY_CACHE[key]
+
+
+def _rays(camera: CameraModel) -> np.ndarray:
+    return _ray_entry(camera)[0]
 
 
 def _ray_axes(camera: CameraModel):
-    _rays(camera)
-    key = (camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy,
-           camera.X_WC.tobytes(), "axes")
-    return _RAY_CACHE[key]
+    return _ray_entry(camera)[1]
 
 
 _RAY_CACHE: dict = {}

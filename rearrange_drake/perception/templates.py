@@ -55,10 +55,7 @@ class Template:
         i = np.floor((y - self.origin[1]) * (1 / RESOLUTION) + 0.5).astype(np.intp)
         j = np.floor((x - self.origin[0]) * (1 / RESOLUTION) + 0.5).astype(np.intp)
         ok = (i >= 0) & (i < ny) & (j >= 0) & (j < nx)
-        return np.where(ok, self._padded_lookup(np.where(ok, i, 0), np.where(ok, j, 0)), 0.0)
-
-    def _padded_lookup(self, i, j):
-        return self.heights[i, j]
+        return np.where(ok, self.heights[np.where(ok, i, 0), np.where(ok, j, 0)], 0.0)
 
 
 def principal_axis(xy: np.ndarray) -> float:

@@ -53,6 +53,11 @@ class MoveSchedule:
     def pose_trajectory(self) -> PiecewisePose:
         return PiecewisePose.MakeLinear(self.times, self.poses)
 
+    def shifted(self, dt: float) -> "MoveSchedule":
+        """The same schedule, dt seconds later."""
+        return dc.replace(self, times=[t + dt for t in self.times],
+                          width_times=[t + dt for t in self.width_times], t_lift=self.t_lift + dt)
+
     def width_trajectory(self) -> PiecewisePolynomial:
         return PiecewisePolynomial.ZeroOrderHold(self.width_times + [self.width_times[-1] + 1],
                                                  np.array([self.widths + [self.widths[-1]]]))

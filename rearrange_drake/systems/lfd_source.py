@@ -282,15 +282,16 @@ class LfdTrajectorySource(LeafSystem):
             move = queue.pop(0)
             model = self._arms[move.arm]
             q_now = self._q(move.arm, context)
-            probe = schedule_move(move, model, 0.0, q_now)
-            if probe is None:  # IK fails here after all: skip it, the next round replans
+            schedule = schedule_move(move, model, 0.0, q_now)
+            if schedule is None:  # IK fails here after all: skip it, the next round replans
                 continue
-            q_above = solve_ik(model, probe.poses[0], q_now)
+            above = schedule.poses[0]
+            q_above = solve_ik(model, above, q_now)
             if q_above is None:
                 continue
-            joint, joint_end = _transit(_high_waypoints(model, q_now, probe.poses[0], q_above), t,
+            joint, joint_end = _transit(_high_waypoints(model, q_now, above, q_above), t,
                                         model.plant.GetVelocityUpperLimits())
-            schedule = schedule_move(move, model, joint_end, q_above)
+            schedule = schedule.shifted(joint_end)  # the Cartesian part starts after the transit
             command = ArmCommand(joint, joint_end, schedule.pose_trajectory(),
                                  schedule.width_trajectory())
             record = MoveRecord(ex.round, move.object_index, move.label, move.arm, move.buffer,
