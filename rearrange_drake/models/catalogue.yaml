@@ -21,7 +21,7 @@ fork:
   mass: 0.05
   symmetry: none
   has_handle: true
-  grasp: {xy: [-0.045, 0.0], height: 0.006, width: 0.020}
+  grasp: {xy: [-0.025, 0.0], height: 0.006, width: 0.020}
   collision_shapes:
     - {shape: box, size: [0.100, 0.020, 0.012], xyz: [-0.045, 0.0, 0.006]}
     - {shape: box, size: [0.090, 0.024, 0.005], xyz: [0.050, 0.0, 0.0025]}
