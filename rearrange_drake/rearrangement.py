@@ -31,6 +31,7 @@ from rearrange_drake.systems.imagination import ImaginationSystem
 from rearrange_drake.systems.lfd_source import LfdTrajectorySource
 from rearrange_drake.systems.perception import PerceptionSystem
 from rearrange_drake.systems.planner import PlannerSystem
+from rearrange_drake.timing import StageTimer
 
 DIFF_IK_PERIOD = 0.005  # s
 VELOCITY_SHARE = 0.8  # of each joint's rated velocity that differential IK may use
@@ -60,6 +61,7 @@ class Rearrangement:
     source: LfdTrajectorySource
     diff_ik: dict  # arm name -> DifferentialInverseKinematicsIntegrator
     arms: dict  # arm name -> ArmModel
+    timer: StageTimer  # wall seconds per stage, for reports
 
     def initialize(self, root_context) -> None:
         """Starts every differential IK at its arm's home posture."""
@@ -112,8 +114,10 @@ def table_hider(camera):
     return lambda arm, q: _visible_points(arm, q, camera, half)
 
 
-def add_rearrangement(builder, station: Station, scenario=None) -> Rearrangement:
+def add_rearrangement(builder, station: Station, scenario=None,
+                      timer: StageTimer | None = None) -> Rearrangement:
     scenario = scenario or station.scenario
+    timer = timer or StageTimer()
     d = station.diagram
     arms = {}
     for spec in scenario.robots:
@@ -121,7 +125,7 @@ def add_rearrangement(builder, station: Station, scenario=None) -> Rearrangement
     camera = station.camera_model()
     segmenter = make_segmenter(scenario.perception, station.label_classes())
 
-    perception = builder.AddSystem(PerceptionSystem(camera, segmenter))
+    perception = builder.AddSystem(PerceptionSystem(camera, segmenter, timer=timer))
     perception.set_name("perception")
     for port in ("color_image", "depth_image", "label_image"):
         builder.Connect(d.GetOutputPort(f"camera.{port}"), perception.GetInputPort(port))
@@ -130,21 +134,22 @@ def add_rearrangement(builder, station: Station, scenario=None) -> Rearrangement
     band = lambda xy: bool(reachable_by(scenario, xy))
     imagination = builder.AddSystem(ImaginationSystem(
         make_imaginer(scenario.imagination, scenario.camera), segmenter, scenario.imagination,
-        seed=scenario.seed, reach=band))
+        seed=scenario.seed, reach=band, timer=timer))
     imagination.set_name("imagination")
     builder.Connect(perception.GetOutputPort("observation"),
                     imagination.GetInputPort("observation"))
 
     ex = scenario.execution
     planner = builder.AddSystem(PlannerSystem(Reach(arms.values()),
-                                              Tolerance(ex.position_tolerance, ex.yaw_tolerance)))
+                                              Tolerance(ex.position_tolerance, ex.yaw_tolerance),
+                                              timer=timer))
     planner.set_name("planner")
     builder.Connect(perception.GetOutputPort("observation"), planner.GetInputPort("observation"))
     builder.Connect(imagination.GetOutputPort("goal"), planner.GetInputPort("goal"))
 
     parks = {name: park_candidates(arm, camera) for name, arm in arms.items()}
     source = builder.AddSystem(LfdTrajectorySource(arms, parks, ex.max_rounds,
-                                                   hides_table=table_hider(camera)))
+                                                   hides_table=table_hider(camera), timer=timer))
     source.set_name("lfd_trajectory_source")
     builder.Connect(planner.GetOutputPort("plan"), source.GetInputPort("plan"))
     builder.Connect(source.GetOutputPort("capture_request"),
@@ -182,4 +187,4 @@ def add_rearrangement(builder, station: Station, scenario=None) -> Rearrangement
         builder.Connect(d.GetOutputPort(f"{name}.state_estimated"),
                         source.GetInputPort(f"{name}.state"))
         diff_ik[name] = ik
-    return Rearrangement(perception, imagination, planner, source, diff_ik, arms)
+    return Rearrangement(perception, imagination, planner, source, diff_ik, arms, timer)

@@ -104,6 +104,16 @@ class RunReport:
         return "\n".join(lines)
 
 
+MOVE_MATCH = 0.03  # m: a move picked an object up from within this of it, or put it there
+
+
+def _is_move_of(record, obj: dict) -> bool:
+    """Whether a move record carried this object: it picked it up where the object stood at
+    the start, or put it down where the object ended."""
+    near = lambda a, b: bool(a) and math.hypot(a[0] - b[0], a[1] - b[1]) <= MOVE_MATCH
+    return near(record.pick, obj["initial"]["xyz"]) or near(record.place, obj["final"]["xyz"])
+
+
 def execution_record(report: RunReport, scenario, goal, plan, execution, last_observation) -> dict:
     """Per object: its goal slot (the imagined layout, matched to where objects ended), final
     pose from the plant and as last observed, errors (yaw modulo symmetry), tolerance; and the
@@ -118,7 +128,7 @@ def execution_record(report: RunReport, scenario, goal, plan, execution, last_ob
     match = assign(finals, slots) if goal.valid else [-1] * len(objects)
     observed = [(o.label, o.xy, o.yaw) for o in last_observation.objects]
     seen = assign(finals, observed) if observed else [-1] * len(objects)
-    picks = [(r.label, r.arm) for r in execution.records]
+    records = execution.records
     rows, pos, yaw = [], [], []
     for o, j, k in zip(objects, match, seen):
         row = {"name": o["name"], "class": o["class"], "initial": o["initial"],
@@ -140,11 +150,12 @@ def execution_record(report: RunReport, scenario, goal, plan, execution, last_ob
         moved = math.hypot(o["final"]["xyz"][0] - o["initial"]["xyz"][0],
                            o["final"]["xyz"][1] - o["initial"]["xyz"][1])
         row["moved_m"] = round(moved, 5)
-        row["arms"] = sorted({a for label, a in picks if label == o["class"]})
+        mine = [r for r in records if r.label == o["class"] and _is_move_of(r, o)]
+        row["arms"] = sorted({r.arm for r in mine})
+        row["bystander"] = not mine
         rows.append(row)
-    # Bystanders: objects whose class no move carried; how far they were pushed.
-    carried = {label for label, _ in picks}
-    bystanders = [r["moved_m"] for r in rows if r["class"] not in carried]
+    # Bystanders: objects no move picked up; how far the arms pushed them.
+    bystanders = [r["moved_m"] for r in rows if r["bystander"]]
     return {
         "goal_valid": goal.valid, "goal_reason": goal.reason, "prompt": goal.prompt,
         "tidiness": round(goal.tidiness, 4),

@@ -186,6 +186,13 @@ def run_scenario(scenario: Scenario, out_dir, progress: Progress | None = None) 
         rearrangement.perception.GetMyContextFromRoot(context))
     ex = rearrangement.source.execution(source_context)
     report.execution = execution_record(report, scenario, goal, plan, ex, last)
+    # Wall time per stage inside the simulation; the rest of it is physics and control.
+    stages = rearrangement.timer.record()
+    inside = sum(v["s"] for v in stages.values())
+    stages["physics_and_control"] = {"s": round(max(0.0, timings["simulate_s"] - inside), 4),
+                                     "calls": 1}
+    report.execution["stage_s"] = {k: v["s"] for k, v in stages.items()}
+    report.execution["stage_calls"] = {k: v["calls"] for k, v in stages.items()}
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=".partial-", dir=out_dir.parent))
     try:

@@ -9,6 +9,19 @@ import dataclasses as dc
 import numpy as np
 
 
+class SharedValue:
+    """Drake deep-copies a Python value whenever it clones an abstract state or output (every
+    periodic update). These values are never changed after construction (frozen dataclasses,
+    arrays treated as read-only), so copies share them: copying an observation's images or
+    an execution's trajectories each tick cost a fifth of the simulation's wall time."""
+
+    def __copy__(self):
+        return self
+
+    def __deepcopy__(self, memo):
+        return self
+
+
 @dc.dataclass(frozen=True)
 class CameraModel:
     """Pinhole intrinsics and the camera's world pose (4x4, X_WC; camera z looks forward)."""
@@ -62,7 +75,7 @@ class ObjectObservation:
 
 
 @dc.dataclass(frozen=True)
-class SceneObservation:
+class SceneObservation(SharedValue):
     """What one capture saw. capture_id 0 with no objects means nothing was captured yet."""
     objects: tuple[ObjectObservation, ...]
     capture_id: int
@@ -95,7 +108,7 @@ class CandidateRecord:
 
 
 @dc.dataclass(frozen=True)
-class GoalScene:
+class GoalScene(SharedValue):
     """The imagined tidy layout and which observed object goes to which slot."""
     slots: tuple[GoalSlot, ...]
     assignment: tuple[int, ...]  # per observed object (observation order): slot index or -1
@@ -124,7 +137,7 @@ class Move:
 
 
 @dc.dataclass(frozen=True)
-class Plan:
+class Plan(SharedValue):
     moves: tuple[Move, ...]
     plan_id: int  # the observation's capture id
     unmovable: tuple[tuple[int, str, str], ...] = ()  # (object index, label, why)

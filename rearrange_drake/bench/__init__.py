@@ -14,6 +14,7 @@ BENCHMARKS = {
     "imagination": "rearrange_drake.bench.imagination",
     "lfd-tp-promp": "rearrange_drake.bench.lfd_tp_promp",
     "lfd-random": "rearrange_drake.bench.lfd_random",
+    "e2e": "rearrange_drake.bench.e2e",
 }
 
 

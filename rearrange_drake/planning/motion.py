@@ -27,7 +27,9 @@ PLACE_CLEARANCE = 0.002  # released this much above where it was picked from the
 SPEED = 0.12  # m/s of the fingertips
 TURN_RATE = 1.0  # rad/s
 MIN_SEGMENT = 0.4  # s
-SET_DOWN_SLOWDOWN = 2.5  # the last descent takes this many times its usual duration
+MIN_JERK_PEAK = 1.875  # peak over mean speed of a minimum-jerk profile
+SET_DOWN_HEIGHT = 0.02  # m: the descent slows down this high above the release
+SET_DOWN_SLOWDOWN = 2.0  # and takes this many times its usual duration from there
 GRIP_TIME = 0.8  # s to close, or open, with the arm still
 OPEN = 0.085
 CLOSED = 0.0
@@ -102,6 +104,34 @@ def _duration(a: RigidTransform, b: RigidTransform) -> float:
     return max(MIN_SEGMENT, dist / SPEED, turn / TURN_RATE)
 
 
+def _arc_fraction(path: np.ndarray) -> np.ndarray:
+    """Share of the path's length covered at each point, 0 ... 1."""
+    length = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))]
+    if length[-1] <= 1e-9:
+        return np.linspace(0.0, 1.0, len(path))
+    return length / length[-1]
+
+
+def _min_jerk(tau: np.ndarray) -> np.ndarray:
+    return tau ** 3 * (10 - 15 * tau + 6 * tau ** 2)
+
+
+def _carry_duration(progress, path, turn: float) -> float:
+    """Long enough that neither the fingertips' peak speed nor the jaws' peak turn rate
+    exceeds its limit (a minimum-jerk profile peaks at 1.875 times its mean)."""
+    length = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
+    return max(MIN_SEGMENT, MIN_JERK_PEAK * max(length / SPEED, turn / TURN_RATE))
+
+
+def _carry_phases(progress: np.ndarray, duration: float) -> np.ndarray:
+    """Times (from the carry's start) at which a minimum-jerk motion reaches each share of the
+    path: strictly increasing, 0 at the start and `duration` at the end."""
+    grid = np.linspace(0.0, 1.0, 2001)
+    tau = np.interp(progress, _min_jerk(grid), grid)
+    tau = np.maximum.accumulate(tau + np.arange(len(tau)) * 1e-6)  # strictly increasing
+    return duration * tau / tau[-1]
+
+
 def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
     """The move's pose and jaw schedule, starting above the pick at time t0 (the arm gets
     there in joint space first: see systems.lfd_source), or None if IK fails."""
@@ -127,17 +157,23 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
     keys.append(lift)
     times.append(times[-1] + _duration(keys[-2], lift))
     t_lift = times[-1]
-    # Carry: the LfD path at carry height, the jaws turning evenly along it.
-    for k, xy in enumerate(path[1:], start=1):
-        s = k / (len(path) - 1)
-        rot = r_pick.ToQuaternion().slerp(s, r_place.ToQuaternion())
-        pose = RigidTransform(RotationMatrix(rot), [xy[0], xy[1], z + CARRY])
-        keys.append(pose)
-        times.append(times[-1] + _duration(keys[-2], pose))
+    # Carry: the LfD path at carry height, timed as one smooth motion (at rest at both ends),
+    # the jaws turning with the distance covered.
+    progress = _arc_fraction(path)
+    turn = float(r_pick.InvertAndCompose(r_place).ToAngleAxis().angle())
+    phases = _carry_phases(progress, _carry_duration(progress, path, turn))
+    t_carry = times[-1]
+    for xy, u, tau in zip(path[1:], progress[1:], phases[1:]):
+        rot = r_pick.ToQuaternion().slerp(float(u), r_place.ToQuaternion())
+        keys.append(RigidTransform(RotationMatrix(rot), [xy[0], xy[1], z + CARRY]))
+        times.append(t_carry + tau)
     place = up(place_xy, PLACE_CLEARANCE, r_place)
+    near = up(place_xy, PLACE_CLEARANCE + SET_DOWN_HEIGHT, r_place)
+    keys.append(near)
+    times.append(times[-1] + _duration(keys[-2], near))
     keys.append(place)
-    # Set down slowly: a long object swinging in the jaws settles before it touches.
-    times.append(times[-1] + SET_DOWN_SLOWDOWN * _duration(keys[-2], place))
+    # The last centimetres slowly: a long object swinging in the jaws settles before it touches.
+    times.append(times[-1] + SET_DOWN_SLOWDOWN * _duration(near, place))
     t_open = times[-1]
     keys.append(place)
     times.append(t_open + GRIP_TIME)

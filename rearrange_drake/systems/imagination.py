@@ -12,6 +12,7 @@ from pydrake.systems.framework import LeafSystem
 
 from rearrange_drake.imagination.imagine import imagine_goal, rematch
 from rearrange_drake.scene import GoalScene
+from rearrange_drake.timing import StageTimer
 
 UPDATE_PERIOD = 0.01
 
@@ -22,8 +23,9 @@ def no_goal(reason: str = "nothing observed yet") -> GoalScene:
 
 class ImaginationSystem(LeafSystem):
     def __init__(self, imaginer, segmenter, spec, seed: int = 0, reach=lambda xy: True,
-                 period: float = UPDATE_PERIOD):
+                 period: float = UPDATE_PERIOD, timer: StageTimer | None = None):
         super().__init__()
+        self._timer = timer or StageTimer()
         self._imaginer, self._segmenter, self._spec = imaginer, segmenter, spec
         self._seed, self._reach = seed, reach
         self._observation = self.DeclareAbstractInputPort("observation",
@@ -48,8 +50,9 @@ class ImaginationSystem(LeafSystem):
             new = rematch(goal, obs)
         elif obs.objects:
             rng = np.random.default_rng([self._seed, int(attempts)])
-            new = imagine_goal(obs, self._imaginer, self._segmenter, self._spec, rng,
-                               self._reach)
+            with self._timer.stage("imagination"):
+                new = imagine_goal(obs, self._imaginer, self._segmenter, self._spec, rng,
+                                   self._reach)
             counters.SetAtIndex(1, attempts + 1)
         else:
             new = no_goal(obs.error or "nothing on the table to tidy")

@@ -28,7 +28,8 @@ from pydrake.trajectories import PiecewisePolynomial, PiecewisePose
 from rearrange_drake.models import TABLE_HEIGHT
 from rearrange_drake.planning.arm_model import solve_ik
 from rearrange_drake.planning.motion import OPEN, schedule_move
-from rearrange_drake.scene import Plan
+from rearrange_drake.scene import Plan, SharedValue
+from rearrange_drake.timing import StageTimer
 
 UPDATE_PERIOD = 0.02
 EMPTY_GRASP = 0.003  # m: jaws this close after a lift hold nothing
@@ -50,6 +51,8 @@ class MoveRecord:
     t_end: float
     grasped: bool | None  # None until checked
     path_xy: tuple  # the carried path (table plane), for plots
+    pick: tuple = ()  # the object's (x, y, yaw) where it was picked
+    place: tuple = ()  # and where it was to go
 
 
 @dc.dataclass(frozen=True)
@@ -61,7 +64,7 @@ class ArmCommand:
 
 
 @dc.dataclass(frozen=True)
-class Execution:
+class Execution(SharedValue):
     phase: str = "start"  # start | park | wait_plan | move | done
     round: int = 0
     capture: int = 0
@@ -128,12 +131,13 @@ def _clamp(t: float, traj) -> float:
 
 class LfdTrajectorySource(LeafSystem):
     def __init__(self, arms: dict, park_poses: dict, max_rounds: int = 3, hides_table=None,
-                 period: float = UPDATE_PERIOD):
+                 period: float = UPDATE_PERIOD, timer: StageTimer | None = None):
         """arms: name -> ArmModel (control plants); park_poses: name -> [RigidTransform]
         candidate grasp-frame poses out of the camera's view; hides_table(arm, q) -> how much
         of the table the arm hides from the camera at q."""
         super().__init__()
         self._arms, self._park, self._hides_table = arms, park_poses, hides_table
+        self._timer = timer or StageTimer()
         self._max_rounds = max_rounds
         self._plan = self.DeclareAbstractInputPort("plan", AbstractValue.Make(Plan((), 0)))
         self._grip = {a: self.DeclareVectorInputPort(f"{a}.gripper_state", 2) for a in arms}
@@ -229,6 +233,10 @@ class LfdTrajectorySource(LeafSystem):
         return best[1], best[2]
 
     def _park_all(self, ex: Execution, t: float, context) -> Execution:
+        with self._timer.stage("parking"):
+            return self._plan_park(ex, t, context)
+
+    def _plan_park(self, ex: Execution, t: float, context) -> Execution:
         end = t
         for name, model in self._arms.items():
             q_now = self._q(name, context)
@@ -277,6 +285,13 @@ class LfdTrajectorySource(LeafSystem):
         raise RuntimeError(f"unknown phase {ex.phase}")  # a bug, not an input
 
     def _next_move(self, ex: Execution, t: float, context) -> Execution:
+        with self._timer.stage("trajectories"):
+            new = self._plan_next_move(ex, t, context)
+        return new if new is not None else self._park_all(dc.replace(ex, queue=()), t, context)
+
+    def _plan_next_move(self, ex: Execution, t: float, context) -> Execution | None:
+        """The first move of the queue that IK can do, as the arm's command; None when none
+        is left."""
         queue = list(ex.queue)
         while queue:  # bounded by the plan's length
             move = queue.pop(0)
@@ -295,9 +310,10 @@ class LfdTrajectorySource(LeafSystem):
             command = ArmCommand(joint, joint_end, schedule.pose_trajectory(),
                                  schedule.width_trajectory())
             record = MoveRecord(ex.round, move.object_index, move.label, move.arm, move.buffer,
-                                t, schedule.end, None, tuple(map(tuple, schedule.path_xy)))
+                                t, schedule.end, None, tuple(map(tuple, schedule.path_xy)),
+                                tuple(move.pick), tuple(move.place))
             ex = ex.with_command(move.arm, command)
             return dc.replace(ex, phase="move", queue=tuple(queue), t_end=schedule.end,
                               active=move.arm, t_lift=schedule.t_lift,
                               records=ex.records + (record,))
-        return self._park_all(dc.replace(ex, queue=()), t, context)
+        return None

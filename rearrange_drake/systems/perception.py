@@ -17,6 +17,7 @@ from rearrange_drake.perception.observe import observe
 from rearrange_drake.perception.segmenters import GroundTruthSegmenter
 from rearrange_drake.perception.table import PerceptionError
 from rearrange_drake.scene import CameraModel, SceneObservation
+from rearrange_drake.timing import StageTimer
 
 CAPTURE_PERIOD = 0.01  # s: how often the request counter is checked
 
@@ -26,8 +27,10 @@ def empty_observation(camera: CameraModel) -> SceneObservation:
 
 
 class PerceptionSystem(LeafSystem):
-    def __init__(self, camera: CameraModel, segmenter, period: float = CAPTURE_PERIOD):
+    def __init__(self, camera: CameraModel, segmenter, period: float = CAPTURE_PERIOD,
+                 timer: StageTimer | None = None):
         super().__init__()
+        self._timer = timer or StageTimer()
         self._camera = camera
         self._segmenter = segmenter
         self._needs_labels = isinstance(segmenter, GroundTruthSegmenter)
@@ -48,7 +51,8 @@ class PerceptionSystem(LeafSystem):
         request = self._request.Eval(context)[0]
         if request <= context.get_discrete_state(self._served).GetAtIndex(0):
             return
-        obs = self.capture(context, int(request))
+        with self._timer.stage("perception"):
+            obs = self.capture(context, int(request))
         state.get_mutable_abstract_state(self._observation).set_value(obs)
         state.get_mutable_discrete_state(self._served).SetAtIndex(0, request)
 

@@ -10,13 +10,16 @@ from pydrake.systems.framework import LeafSystem
 
 from rearrange_drake.planning.planner import Tolerance, make_plan
 from rearrange_drake.scene import Plan
+from rearrange_drake.timing import StageTimer
 
 UPDATE_PERIOD = 0.01
 
 
 class PlannerSystem(LeafSystem):
-    def __init__(self, reach, tolerance: Tolerance = Tolerance(), period: float = UPDATE_PERIOD):
+    def __init__(self, reach, tolerance: Tolerance = Tolerance(), period: float = UPDATE_PERIOD,
+                 timer: StageTimer | None = None):
         super().__init__()
+        self._timer = timer or StageTimer()
         self._reach, self._tolerance = reach, tolerance
         self._observation = self.DeclareAbstractInputPort("observation",
                                                           AbstractValue.Make(object()))
@@ -33,7 +36,8 @@ class PlannerSystem(LeafSystem):
         current = context.get_abstract_state(self._plan).get_value()
         if goal.capture_id <= current.plan_id or goal.capture_id != obs.capture_id:
             return
-        plan = make_plan(obs, goal, self._reach, self._tolerance)
+        with self._timer.stage("planning"):
+            plan = make_plan(obs, goal, self._reach, self._tolerance)
         state.get_mutable_abstract_state(self._plan).set_value(plan)
 
     def _output(self, context, output) -> None:
