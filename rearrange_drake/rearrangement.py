@@ -25,7 +25,7 @@ from rearrange_drake.models import TABLE_HEIGHT
 from rearrange_drake.perception.observe import make_segmenter
 from rearrange_drake.planning.arm_model import ArmModel, make_arm_model, solve_top_down
 from rearrange_drake.planning.planner import Reach, Tolerance
-from rearrange_drake.scenario import reachable_by
+from rearrange_drake.scenario import one_arm_reaches
 from rearrange_drake.station import Station, base_pose
 from rearrange_drake.systems.imagination import ImaginationSystem
 from rearrange_drake.systems.lfd_source import LfdTrajectorySource
@@ -131,7 +131,7 @@ def add_rearrangement(builder, station: Station, scenario=None,
         builder.Connect(d.GetOutputPort(f"camera.{port}"), perception.GetInputPort(port))
     builder.Connect(d.GetOutputPort("camera.pose"), perception.GetInputPort("camera_pose"))
 
-    band = lambda xy: bool(reachable_by(scenario, xy))
+    band = lambda a, b: one_arm_reaches(scenario, a, b)
     imagination = builder.AddSystem(ImaginationSystem(
         make_imaginer(scenario.imagination, scenario.camera), segmenter, scenario.imagination,
         seed=scenario.seed, reach=band, timer=timer))

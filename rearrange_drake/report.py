@@ -165,6 +165,8 @@ def execution_record(report: RunReport, scenario, goal, plan, execution, last_ob
         "moves": [{"round": r.round, "class": r.label, "arm": r.arm, "buffer": r.buffer,
                    "t_start": round(r.t_start, 3), "t_end": round(r.t_end, 3),
                    "grasped": r.grasped} for r in execution.records],
+        "skipped": [{"round": r, "object_index": i, "class": label, "arm": arm}
+                    for r, i, label, arm in execution.skipped],
         "unmovable": [{"object_index": i, "class": label, "why": why}
                       for i, label, why in plan.unmovable],
         "objects": rows,

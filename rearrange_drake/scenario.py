@@ -269,6 +269,11 @@ def reachable_by(scenario: Scenario, xy) -> list[str]:
     return names
 
 
+def one_arm_reaches(scenario: Scenario, a, b) -> bool:
+    """Whether some arm's rough reach band holds both points (an object's pick and place)."""
+    return bool(set(reachable_by(scenario, a)) & set(reachable_by(scenario, b)))
+
+
 def object_corners(spec: ObjectSpec) -> np.ndarray:
     cls = load_catalogue()[spec.label]
     return obb_corners(spec.xy, cls.footprint(), math.radians(spec.yaw_deg))

@@ -139,3 +139,13 @@ def test_shifted_schedule_keeps_its_shape(ur3):
     np.testing.assert_allclose(later.times, np.array(s.times) + 3.5)
     np.testing.assert_allclose(later.width_times, np.array(s.width_times) + 3.5)
     assert later.t_lift == pytest.approx(s.t_lift + 3.5) and later.poses == s.poses
+
+
+def test_work_regions_grow_by_the_margin_and_overlap_only_when_they_meet():
+    from rearrange_drake.systems.lfd_source import regions_overlap, work_region
+    near = work_region([(0.0, -0.2), (0.1, -0.15)], margin=0.05)
+    assert near == pytest.approx((-0.05, -0.25, 0.15, -0.1))
+    far = work_region([(0.0, 0.2)], margin=0.05)
+    assert not regions_overlap(near, far) and not regions_overlap(far, near)
+    touching = work_region([(0.0, -0.05)], margin=0.05)
+    assert regions_overlap(near, touching) and regions_overlap(touching, near)

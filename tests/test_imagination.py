@@ -166,7 +166,7 @@ def test_no_valid_goal_is_a_clear_result():
     obs, _ = _observation([("fork", (-0.2, -0.1), 40.0), ("apple", (0.2, 0.1), 0.0)])
     spec = ImaginationSpec(candidates=3)
     goal = imagine_goal(obs, ProceduralImaginer(spec), GeometricSegmenter(), spec,
-                        np.random.default_rng(0), reach=lambda xy: False)
+                        np.random.default_rng(0), reach=lambda a, b: False)
     assert not goal.valid and "within the arms' reach" in goal.reason
 
 

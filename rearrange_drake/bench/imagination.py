@@ -38,13 +38,13 @@ def run(args) -> dict:
     from rearrange_drake.models import load_catalogue
     from rearrange_drake.perception.observe import observe
     from rearrange_drake.perception.segmenters import GeometricSegmenter
-    from rearrange_drake.scenario import ImaginationSpec, Scenario, load_scenario, reachable_by
+    from rearrange_drake.scenario import ImaginationSpec, Scenario, load_scenario, one_arm_reaches
     from rearrange_drake.station import make_station
 
     catalogue = load_catalogue()
     periods = {k: c.symmetry_period() for k, c in catalogue.items()}
     arms = load_scenario(DEFAULT_SCENARIO)
-    reach = lambda xy: bool(reachable_by(arms, xy))
+    reach = lambda a, b: one_arm_reaches(arms, a, b)
     spec = ImaginationSpec(candidates=args.candidates, extra_object_rate=args.extra_rate,
                            missing_object_rate=args.missing_rate)
     imaginer = ProceduralImaginer(spec)

@@ -55,7 +55,8 @@ class DiffusionImaginer:
     def steps_for(self, k: int) -> int:
         return self.spec.steps + k * self.spec.step_increment
 
-    def imagine(self, labels, prompts, rng, accept=None, anchors=None) -> list[Candidate]:
+    def imagine(self, labels, prompts, rng, accept=None, anchors=None,
+                group_anchors=None) -> list[Candidate]:
         negative = load_database(self.spec.prompts or None).negative
         width = self.camera_spec.width if self.camera_spec else 640
         height = self.camera_spec.height if self.camera_spec else 480

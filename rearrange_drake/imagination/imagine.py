@@ -4,8 +4,8 @@ inpainting -> goal poses matched to the objects on the table.
 Imaginers return `Candidate`s: an RGB image (and, when rendered, its registered depth), plus
 the layout it was drawn from when that is known (for measuring goal extraction). Selection runs
 perception on every candidate, exact matches first, then approximate ones with the fewest extra
-objects (bounded by max_extra), and among the valid ones picks the tidiest whose goals every lie
-within some arm's reach.
+objects (bounded by max_extra), and among the valid ones picks the tidiest in which one arm
+reaches both where each object stands and its goal.
 """
 
 import dataclasses as dc
@@ -50,7 +50,8 @@ class ProceduralImaginer:
             self._renderers = {key: LayoutRenderer(Counter(dict(key)), self.camera_spec)}
         return self._renderers[key]
 
-    def imagine(self, labels, prompts, rng, accept=None, anchors=None) -> list[Candidate]:
+    def imagine(self, labels, prompts, rng, accept=None, anchors=None,
+                group_anchors=None) -> list[Candidate]:
         counts = Counter(labels)
         renderer = self._renderer(counts)
         out = []
@@ -62,7 +63,8 @@ class ProceduralImaginer:
             elif roll < self.spec.extra_object_rate + self.spec.missing_object_rate and \
                     len(drawn) > 1:
                 drawn.pop(int(rng.integers(len(drawn))))
-            layout = propose_layout(drawn, rng, accept=accept, anchors=anchors) or []
+            layout = propose_layout(drawn, rng, accept=accept, anchors=anchors,
+                                    group_anchors=group_anchors) or []
             rgb, depth, _ = renderer.render(layout)
             out.append(Candidate(rgb, depth, prompts[k % len(prompts)], layout))
         self.last_candidates = out
@@ -109,7 +111,7 @@ def judge(index: int, candidate: Candidate, observed, camera: CameraModel, segme
         record = CandidateRecord(index, "invalid", 0, (), 0.0, False)
         return Judged(candidate, record, None, [])
     category, extra = categorize(labels, obs.labels(), max_extra)
-    keep = []
+    keep, chosen = [], []
     if category != "invalid":
         # Which of the candidate's objects are goals: the assignment that moves the observed
         # objects least; the rest are extras to paint out.
@@ -117,7 +119,9 @@ def judge(index: int, candidate: Candidate, observed, camera: CameraModel, segme
         chosen = assign([(o.label, o.xy, o.yaw) for o in observed], slots)
         keep = sorted(j for j in chosen if j >= 0)
     goal_items = [(obs.objects[j].label, obs.objects[j].xy, obs.objects[j].yaw) for j in keep]
-    reachable = bool(keep) and all(reach(o.xy) for o in (obs.objects[j] for j in keep))
+    # Doable: one arm reaches both where each object stands and where it would go.
+    reachable = bool(keep) and all(reach(o.xy, obs.objects[j].xy)
+                                   for o, j in zip(observed, chosen) if j >= 0)
     record = CandidateRecord(index, category, extra, tuple(obs.labels()),
                              tidiness(goal_items) if goal_items else 0.0, reachable)
     return Judged(candidate, record, obs, keep)
@@ -138,8 +142,9 @@ def select(judged: list[Judged]) -> Judged | None:
 
 
 def imagine_goal(observation: SceneObservation, imaginer, segmenter, spec, rng,
-                 reach=lambda xy: True) -> GoalScene:
-    """The whole module for one observation: a GoalScene, valid or saying why not."""
+                 reach=lambda pick_xy, place_xy: True) -> GoalScene:
+    """The whole module for one observation: a GoalScene, valid or saying why not.
+    reach(pick_xy, place_xy): whether one arm reaches both points."""
     db = load_database(spec.prompts or None)
     labels = observation.labels()
     if not labels:
@@ -147,8 +152,14 @@ def imagine_goal(observation: SceneObservation, imaginer, segmenter, spec, rng,
                          "nothing on the table to tidy")
     prompts = make_prompts(labels, db)
     anchors = [tuple(np.mean([o.xy for o in observation.objects], axis=0))]
-    accept = lambda slot: reach(slot.xy)
-    candidates = imaginer.imagine(labels, prompts, rng, accept=accept, anchors=anchors)
+    # A slot is worth proposing where one arm reaches it and an object of its class.
+    picks: dict[str, list] = {}
+    for o in observation.objects:
+        picks.setdefault(o.label, []).append(o.xy)
+    accept = lambda slot: any(reach(xy, slot.xy) for xy in picks.get(slot.label, [slot.xy]))
+    group_anchors = {label: tuple(np.mean(xy, axis=0)) for label, xy in picks.items()}
+    candidates = imaginer.imagine(labels, prompts, rng, accept=accept, anchors=anchors,
+                                  group_anchors=group_anchors)
     judged = [judge(k, c, observation.objects, observation.camera, segmenter, reach,
                     spec.max_extra) for k, c in enumerate(candidates)]
     records = tuple(j.record for j in judged)

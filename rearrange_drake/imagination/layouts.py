@@ -67,13 +67,15 @@ def _line(items, along_x: bool, gap: float, heading: float):
     return out, (total, across) if along_x else (across, total)
 
 
-def propose_layout(labels, rng, accept=None, region=None, anchors=None) -> list[Slot] | None:
+def propose_layout(labels, rng, accept=None, region=None, anchors=None,
+                   group_anchors=None) -> list[Slot] | None:
     """One tidy arrangement of `labels`, or None when none fits (bounded tries): a seeded
     strategy first, then the others.
 
     accept(slot) -> bool may veto positions (reachability); region is the table area (x0, x1,
     y0, y1) the layout must stay in; anchors are preferred centres (e.g. where the objects are
-    now), tried before random ones.
+    now), tried before random ones; group_anchors (label -> xy) are where each class is now,
+    tried first for that class's group by the clusters strategy.
     """
     labels = list(labels)
     if not labels:
@@ -81,17 +83,17 @@ def propose_layout(labels, rng, accept=None, region=None, anchors=None) -> list[
     first = int(rng.integers(len(STRATEGIES)))
     for k in range(len(STRATEGIES)):
         slots = _propose(labels, STRATEGIES[(first + k) % len(STRATEGIES)], rng, accept,
-                         region, anchors)
+                         region, anchors, group_anchors or {})
         if slots is not None:
             return slots
     return None
 
 
-def _propose(labels, strategy, rng, accept, region, anchors) -> list[Slot] | None:
+def _propose(labels, strategy, rng, accept, region, anchors, group_anchors) -> list[Slot] | None:
     half = (TABLE_SIZE[0] / 2, TABLE_SIZE[1] / 2)
     x0, x1, y0, y1 = region or (-half[0], half[0], -half[1], half[1])
     if strategy == "clusters":
-        return _clusters(labels, rng, accept, (x0, x1, y0, y1), anchors)
+        return _clusters(labels, rng, accept, (x0, x1, y0, y1), anchors, group_anchors)
     gap = float(rng.uniform(0.02, 0.05))
     group_gap = gap + float(rng.uniform(0.02, 0.05))
     flip = bool(rng.integers(2))
@@ -127,7 +129,7 @@ def _propose(labels, strategy, rng, accept, region, anchors) -> list[Slot] | Non
     return None
 
 
-def _clusters(labels, rng, accept, region, anchors) -> list[Slot] | None:
+def _clusters(labels, rng, accept, region, anchors, group_anchors) -> list[Slot] | None:
     """Each category its own neat line, placed on its own where it fits (for tables whose
     reachable area is split between arms)."""
     x0, x1, y0, y1 = region
@@ -138,7 +140,8 @@ def _clusters(labels, rng, accept, region, anchors) -> list[Slot] | None:
         along_x = bool(rng.integers(2))
         heading = (math.pi / 2 if along_x else 0.0) + (math.pi if flip else 0.0)
         items, _ = _line(group, along_x, gap, heading)
-        tries = list(anchors or [])
+        here = [group_anchors[label] for label in group if label in group_anchors]
+        tries = ([tuple(np.mean(here, axis=0))] if here else []) + list(anchors or [])
         for _ in range(MAX_PLACEMENT_TRIES):
             anchor = np.asarray(tries.pop(0) if tries else rng.uniform([x0, y0], [x1, y1]), float)
             slots = [Slot(l, (float(anchor[0] + o[0]), float(anchor[1] + o[1])),

@@ -154,6 +154,20 @@ def solve_ik(arm: ArmModel, X_WG: RigidTransform, q_seed, position_tol: float = 
 IK_RESTARTS = 8  # extra seeds tried (deterministically) when the given ones fail
 
 
+def solve_ik_seeds(arm: ArmModel, X_WG: RigidTransform, q_seed) -> np.ndarray | None:
+    """solve_ik from the seed, then from home, then from IK_RESTARTS reproducible seeds
+    inside the joint limits (SNOPT is local: a far seed can fail where the pose is fine)."""
+    rng = np.random.default_rng(0)
+    seeds = [np.asarray(q_seed, float), arm.home]
+    seeds += [rng.uniform(arm.lower + JOINT_MARGIN, arm.upper - JOINT_MARGIN)
+              for _ in range(IK_RESTARTS)]
+    for seed in seeds:  # bounded
+        q = solve_ik(arm, X_WG, seed)
+        if q is not None:
+            return q
+    return None
+
+
 def solve_top_down(arm: ArmModel, xyz, closing_yaw: float, q_seed) -> np.ndarray | None:
     """IK for a top-down grasp, or None when the arm cannot reach it.
 

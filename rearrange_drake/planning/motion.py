@@ -17,7 +17,7 @@ from rearrange_drake.lfd.datasets import choose_dataset, load_dataset
 from rearrange_drake.lfd.relevance import generate_path
 from rearrange_drake.lfd.tpgmm import TaskFrame
 from rearrange_drake.models import TABLE_HEIGHT, load_catalogue
-from rearrange_drake.planning.arm_model import solve_ik, top_down_rotation
+from rearrange_drake.planning.arm_model import solve_ik_seeds, top_down_rotation
 from rearrange_drake.planning.grasp import fingertip_height, grasp_point_xy
 
 APPROACH = 0.10  # m above the grasp, on the way down and up
@@ -71,10 +71,10 @@ def jaw_yaws(pick_yaw: float, place_yaw: float, arm, pick_xyz, place_xyz, q_seed
     for flip in (0.0, math.pi):
         a = pick_yaw + math.pi / 2 + flip
         b = a + turn
-        q0 = solve_ik(arm, RigidTransform(top_down_rotation(a), pick_xyz), q_seed)
+        q0 = solve_ik_seeds(arm, RigidTransform(top_down_rotation(a), pick_xyz), q_seed)
         if q0 is None:
             continue
-        q1 = solve_ik(arm, RigidTransform(top_down_rotation(b), place_xyz), q0)
+        q1 = solve_ik_seeds(arm, RigidTransform(top_down_rotation(b), place_xyz), q0)
         if q1 is not None:
             return a, b
     return None

@@ -22,7 +22,7 @@ def no_goal(reason: str = "nothing observed yet") -> GoalScene:
 
 
 class ImaginationSystem(LeafSystem):
-    def __init__(self, imaginer, segmenter, spec, seed: int = 0, reach=lambda xy: True,
+    def __init__(self, imaginer, segmenter, spec, seed: int = 0, reach=lambda pick_xy, place_xy: True,
                  period: float = UPDATE_PERIOD, timer: StageTimer | None = None):
         super().__init__()
         self._timer = timer or StageTimer()

@@ -11,9 +11,13 @@ along the LfD path, place, release, retreat) is Cartesian, tracked by differenti
 re-syncs to the measured joints while a joint-space transit runs.
 
 The loop: park every arm out of the camera's view -> raise capture_request -> wait for the plan
-made from that capture -> execute its moves one after another -> park -> capture again; it ends
-when a plan is empty or max_rounds are spent. After each lift the jaws are checked: closed on
-nothing means the grasp failed; the arm lets go, parks, and the next capture replans (a retry).
+made from that capture -> execute its moves -> park -> capture again; it ends when a plan is
+empty or max_rounds are spent. Moves start in the plan's order; with two arms the next move
+starts while the other arm is still at work when their work regions (where the grippers go,
+grown by WORKSPACE_MARGIN) do not overlap, otherwise they take turns; an idle arm in the way
+backs off to a park pose first. After each lift the jaws are checked: closed on nothing means
+the grasp failed; that arm lets go and parks, the others finish, and the next capture replans
+(a retry).
 Every output reads only state and time (no direct feedthrough).
 """
 
@@ -26,7 +30,7 @@ from pydrake.systems.framework import LeafSystem
 from pydrake.trajectories import PiecewisePolynomial, PiecewisePose
 
 from rearrange_drake.models import TABLE_HEIGHT
-from rearrange_drake.planning.arm_model import solve_ik
+from rearrange_drake.planning.arm_model import solve_ik, solve_ik_seeds
 from rearrange_drake.planning.motion import OPEN, schedule_move
 from rearrange_drake.scene import Plan, SharedValue
 from rearrange_drake.timing import StageTimer
@@ -38,6 +42,8 @@ MAX_SETTLE = 5.0  # s waited at most for that after a park
 TRANSIT_SPEED_SHARE = 0.4  # of each joint's rated speed, in joint-space transits
 MIN_TRANSIT = 1.0  # s
 TRANSIT_HEIGHT = 0.25  # m above the table: joint-space transits pass this high
+WORKSPACE_MARGIN = 0.15  # m around where a move's gripper goes: two arms whose regions, so
+# grown, do not overlap move at the same time; otherwise they take turns
 
 
 @dc.dataclass(frozen=True)
@@ -64,17 +70,41 @@ class ArmCommand:
 
 
 @dc.dataclass(frozen=True)
+class Busy:
+    """An arm at work until t_end: a move (record: its index in Execution.records) or a
+    back-off to a park pose (record -1)."""
+    arm: str
+    t_end: float
+    t_lift: float  # when to check its grasp; -1: checked, or nothing to check
+    record: int
+    region: tuple  # (x_min, y_min, x_max, y_max) of the table it works over, grown
+
+
+def work_region(points, margin: float = WORKSPACE_MARGIN) -> tuple:
+    """The axis-aligned box around the table points (x, y) an arm works over, grown by margin."""
+    xy = np.asarray(points, float).reshape(-1, 2)
+    lo, hi = xy.min(axis=0) - margin, xy.max(axis=0) + margin
+    return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+
+
+def regions_overlap(a: tuple, b: tuple) -> bool:
+    return a[0] <= b[2] and b[0] <= a[2] and a[1] <= b[3] and b[1] <= a[3]
+
+
+@dc.dataclass(frozen=True)
 class Execution(SharedValue):
     phase: str = "start"  # start | park | wait_plan | move | done
     round: int = 0
     capture: int = 0
-    t_end: float = 0.0  # end of the current park or move
-    queue: tuple = ()  # moves left in this round
-    active: str = ""  # the arm moving now
-    t_lift: float = -1.0  # when to check the active arm's grasp (-1: checked or none)
+    t_end: float = 0.0  # end of the current park of every arm
+    queue: tuple = ()  # moves not yet started this round, in the plan's order
+    busy: tuple = ()  # (Busy, ...): arms executing a move, or backing off, now
+    parked: tuple = ()  # arms out of the way at a park pose
+    failed: bool = False  # a grasp failed this round: start nothing more, then look again
     commands: tuple = ()  # ((arm, ArmCommand), ...)
     records: tuple = ()
     retries: int = 0
+    skipped: tuple = ()  # ((round, object index, label, arm), ...): moves IK could not do here
     reason: str = ""  # why execution ended
 
     def command(self, arm: str) -> ArmCommand:
@@ -238,15 +268,25 @@ class LfdTrajectorySource(LeafSystem):
 
     def _plan_park(self, ex: Execution, t: float, context) -> Execution:
         end = t
-        for name, model in self._arms.items():
-            q_now = self._q(name, context)
-            pose, q_park = self._park_target(name, q_now)
-            joint, joint_end = _transit(_high_waypoints(model, q_now, pose, q_park), t,
-                                        model.plant.GetVelocityUpperLimits())
-            ex = ex.with_command(name, ArmCommand(joint, joint_end, _hold_pose(pose, joint_end),
-                                                  _constant_width(t)))
+        for name in self._arms:
+            ex, joint_end = self._park_arm(ex, name, t, context)
             end = max(end, joint_end)
-        return dc.replace(ex, phase="park", t_end=end, active="", t_lift=-1.0)
+        return dc.replace(ex, phase="park", t_end=end, busy=(), failed=False)
+
+    def _park_arm(self, ex: Execution, arm: str, t: float, context):
+        """The arm's command to a park pose, through the high waypoints; and its end time."""
+        model = self._arms[arm]
+        q_now = self._q(arm, context)
+        pose, q_park = self._park_target(arm, q_now)
+        joint, joint_end = _transit(_high_waypoints(model, q_now, pose, q_park), t,
+                                    model.plant.GetVelocityUpperLimits())
+        ex = ex.with_command(arm, ArmCommand(joint, joint_end, _hold_pose(pose, joint_end),
+                                             _constant_width(t)))
+        parked = tuple(a for a in ex.parked if a != arm) + (arm,)
+        return dc.replace(ex, parked=parked), joint_end
+
+    def _gripper_xy(self, arm: str, context) -> np.ndarray:
+        return self._arms[arm].grasp_pose(self._q(arm, context)).translation()[:2]
 
     def _step(self, ex: Execution, t: float, context) -> Execution:
         if ex.phase == "done":
@@ -268,52 +308,92 @@ class LfdTrajectorySource(LeafSystem):
             if ex.round >= self._max_rounds:
                 return dc.replace(ex, phase="done",
                                   reason=f"max_rounds ({self._max_rounds}) spent")
-            ex = dc.replace(ex, round=ex.round + 1, queue=plan.moves)
-            return self._next_move(ex, t, context)
+            ex = dc.replace(ex, phase="move", round=ex.round + 1, queue=plan.moves, busy=(),
+                            failed=False)
+            return self._step_moves(ex, t, context)
         if ex.phase == "move":
-            if ex.t_lift >= 0 and t >= ex.t_lift:
-                grasped = bool(self._grip[ex.active].Eval(context)[0] > EMPTY_GRASP)
-                records = ex.records[:-1] + (dc.replace(ex.records[-1], grasped=grasped),)
-                ex = dc.replace(ex, t_lift=-1.0, records=records)
-                if not grasped:  # let go, back off, look again: the next round retries
-                    return self._park_all(dc.replace(ex, retries=ex.retries + 1, queue=()),
-                                          t, context)
-            if t < ex.t_end:
-                return ex
-            return self._next_move(ex, t, context) if ex.queue else \
-                self._park_all(ex, t, context)
+            return self._step_moves(ex, t, context)
         raise RuntimeError(f"unknown phase {ex.phase}")  # a bug, not an input
 
-    def _next_move(self, ex: Execution, t: float, context) -> Execution:
-        with self._timer.stage("trajectories"):
-            new = self._plan_next_move(ex, t, context)
-        return new if new is not None else self._park_all(dc.replace(ex, queue=()), t, context)
+    def _step_moves(self, ex: Execution, t: float, context) -> Execution:
+        """Checks grasps after lifts, retires finished work, starts what may start; parks
+        every arm (to look again) once nothing is running and nothing more may start."""
+        ex = self._check_grasps(ex, t, context)
+        if any(t >= b.t_end for b in ex.busy):
+            ex = dc.replace(ex, busy=tuple(b for b in ex.busy if t < b.t_end))
+        if not ex.failed and ex.queue:
+            with self._timer.stage("trajectories"):
+                ex = self._start_moves(ex, t, context)
+        if not ex.busy and (ex.failed or not ex.queue):
+            return self._park_all(dc.replace(ex, queue=()), t, context)
+        return ex
 
-    def _plan_next_move(self, ex: Execution, t: float, context) -> Execution | None:
-        """The first move of the queue that IK can do, as the arm's command; None when none
-        is left."""
-        queue = list(ex.queue)
-        while queue:  # bounded by the plan's length
-            move = queue.pop(0)
-            model = self._arms[move.arm]
-            q_now = self._q(move.arm, context)
-            schedule = schedule_move(move, model, 0.0, q_now)
-            if schedule is None:  # IK fails here after all: skip it, the next round replans
+    def _check_grasps(self, ex: Execution, t: float, context) -> Execution:
+        """After each lift: jaws closed on nothing mean the grasp failed. That arm lets go and
+        backs off to a park pose; the other arms finish their moves; the next capture replans
+        (a retry)."""
+        for k, b in enumerate(ex.busy):
+            if b.t_lift < 0 or t < b.t_lift:
                 continue
-            above = schedule.poses[0]
-            q_above = solve_ik(model, above, q_now)
-            if q_above is None:
-                continue
-            joint, joint_end = _transit(_high_waypoints(model, q_now, above, q_above), t,
-                                        model.plant.GetVelocityUpperLimits())
-            schedule = schedule.shifted(joint_end)  # the Cartesian part starts after the transit
-            command = ArmCommand(joint, joint_end, schedule.pose_trajectory(),
-                                 schedule.width_trajectory())
-            record = MoveRecord(ex.round, move.object_index, move.label, move.arm, move.buffer,
-                                t, schedule.end, None, tuple(map(tuple, schedule.path_xy)),
-                                tuple(move.pick), tuple(move.place))
-            ex = ex.with_command(move.arm, command)
-            return dc.replace(ex, phase="move", queue=tuple(queue), t_end=schedule.end,
-                              active=move.arm, t_lift=schedule.t_lift,
-                              records=ex.records + (record,))
-        return None
+            grasped = bool(self._grip[b.arm].Eval(context)[0] > EMPTY_GRASP)
+            records = list(ex.records)
+            records[b.record] = dc.replace(records[b.record], grasped=grasped)
+            checked = dc.replace(b, t_lift=-1.0)
+            ex = dc.replace(ex, records=tuple(records))
+            if not grasped:
+                with self._timer.stage("parking"):
+                    ex, end = self._park_arm(ex, b.arm, t, context)
+                checked = Busy(b.arm, end, -1.0, -1, b.region)
+                ex = dc.replace(ex, failed=True, queue=(), retries=ex.retries + 1)
+            busy = list(ex.busy)
+            busy[k] = checked
+            ex = dc.replace(ex, busy=tuple(busy))
+        return ex
+
+    def _start_moves(self, ex: Execution, t: float, context) -> Execution:
+        """Starts moves from the head of the queue, in the plan's order, while the head's arm
+        is free and its work region overlaps no other arm's. An idle arm in the way (not
+        parked) backs off to a park pose first. Bounded by the queue's length."""
+        for _ in range(len(ex.queue)):
+            move = ex.queue[0]
+            if any(b.arm == move.arm for b in ex.busy):
+                return ex  # its arm is still at work: the plan's order is kept
+            points = [self._gripper_xy(move.arm, context), move.pick[:2], move.place[:2]]
+            region = work_region(points)
+            if any(regions_overlap(region, b.region) for b in ex.busy):
+                return ex  # the other arm works there now: take turns
+            in_way = [a for a in self._arms if a != move.arm and a not in ex.parked and
+                      regions_overlap(region, work_region([self._gripper_xy(a, context)]))]
+            for arm in in_way:
+                with self._timer.stage("parking"):
+                    ex, end = self._park_arm(ex, arm, t, context)
+                ex = dc.replace(ex, busy=ex.busy + (Busy(arm, end, -1.0, -1, region),))
+            if in_way:
+                return ex
+            ex = self._start_move(dc.replace(ex, queue=ex.queue[1:]), move, points, t, context)
+        return ex
+
+    def _start_move(self, ex: Execution, move, points, t: float, context) -> Execution:
+        """The move's joint-space transit and Cartesian schedule as its arm's command; the
+        move is skipped (the next round replans it) if IK fails here after all."""
+        model = self._arms[move.arm]
+        q_now = self._q(move.arm, context)
+        schedule = schedule_move(move, model, 0.0, q_now)
+        q_above = None if schedule is None else solve_ik_seeds(model, schedule.poses[0], q_now)
+        if q_above is None:  # the planner's IK found it, this one does not: say so and skip
+            skipped = (ex.round, move.object_index, move.label, move.arm)
+            return dc.replace(ex, skipped=ex.skipped + (skipped,))
+        above = schedule.poses[0]
+        joint, joint_end = _transit(_high_waypoints(model, q_now, above, q_above), t,
+                                    model.plant.GetVelocityUpperLimits())
+        schedule = schedule.shifted(joint_end)  # the Cartesian part starts after the transit
+        command = ArmCommand(joint, joint_end, schedule.pose_trajectory(),
+                             schedule.width_trajectory())
+        record = MoveRecord(ex.round, move.object_index, move.label, move.arm, move.buffer,
+                            t, schedule.end, None, tuple(map(tuple, schedule.path_xy)),
+                            tuple(move.pick), tuple(move.place))
+        region = work_region([*points, *schedule.path_xy])
+        busy = Busy(move.arm, schedule.end, schedule.t_lift, len(ex.records), region)
+        ex = ex.with_command(move.arm, command)
+        return dc.replace(ex, busy=ex.busy + (busy,), records=ex.records + (record,),
+                          parked=tuple(a for a in ex.parked if a != move.arm))

@@ -1,0 +1,71 @@
+"""Whole runs in physics: the cutlery table tidied within tolerance, and the e2e benchmark's
+figures."""
+
+import json
+import math
+
+import pytest
+
+from rearrange_drake.bench.e2e import _summary, random_table
+from rearrange_drake.report import _is_move_of
+from rearrange_drake.run import run_scenario
+from rearrange_drake.scenario import load_scenario, scenario_from_dict
+from rearrange_drake.systems.lfd_source import MoveRecord
+
+ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.slow
+def test_cutlery_is_tidied_within_tolerance(tmp_path):
+    scenario = load_scenario(ROOT / "scenarios" / "cutlery_ur3.yaml",
+                             ["outputs.replay=false", "simulation.duration=150"])
+    report = run_scenario(scenario, tmp_path / "out")
+    saved = json.loads((tmp_path / "out" / "report.json").read_text())
+    ex = saved["execution"]
+    assert ex["goal_valid"] and ex["end"] == "every object is within tolerance"
+    tol = scenario.execution
+    for obj in ex["objects"]:
+        assert obj["within_tolerance"], obj["name"]
+        assert obj["position_error_m"] <= tol.position_tolerance
+        assert obj["yaw_error_rad"] <= tol.yaw_tolerance
+        assert obj["arms"] == ["ur3"] and not obj["bystander"]
+    assert all(m["grasped"] for m in ex["moves"])
+    # Every stage was timed, and physics is what is left of the simulation's wall time.
+    assert {"perception", "imagination", "planning", "trajectories", "parking",
+            "physics_and_control"} <= set(ex["stage_s"])
+    assert sum(ex["stage_s"].values()) == pytest.approx(report.timings["simulate_s"], rel=0.01)
+    assert {"initial.png", "final.png", "imagined.png", "paths.png"} <= set(saved["files"])
+
+
+def test_a_move_record_names_the_object_it_carried():
+    record = MoveRecord(1, 0, "fork", "ur3", False, 0.0, 5.0, True, (), (0.10, 0.20, 0.0),
+                        (-0.20, 0.00, 1.0))
+    picked = {"initial": {"xyz": [0.11, 0.21, 0.75]}, "final": {"xyz": [0.3, 0.3, 0.75]}}
+    placed = {"initial": {"xyz": [0.4, 0.4, 0.75]}, "final": {"xyz": [-0.19, 0.01, 0.75]}}
+    bystander = {"initial": {"xyz": [0.15, 0.20, 0.75]}, "final": {"xyz": [0.15, 0.20, 0.75]}}
+    assert _is_move_of(record, picked) and _is_move_of(record, placed)
+    assert not _is_move_of(record, bystander)
+
+
+def test_random_tables_are_valid_scenarios_of_three_to_six_objects():
+    counts = set()
+    for seed in range(4):
+        for setup in ("ur3", "tiago", "both"):
+            scenario = scenario_from_dict(random_table(setup, seed, 10.0), "<test>")
+            counts.add(len(scenario.objects))
+            assert len(scenario.robots) == (2 if setup == "both" else 1)
+    assert counts == {3, 4, 5, 6}
+
+
+def test_e2e_summary_pools_objects_and_takes_medians():
+    case = lambda n, within, pos, wall: {
+        "setup": "ur3", "objects": n, "within_tolerance": within, "position_error_cm": pos,
+        "yaw_error_rad": [0.001] * n, "no_goal": 0, "unmovable": 0, "buffer_moves": 0,
+        "rounds": 1, "grasp_retries": 0, "bystander_disturbance_mm": 0.0, "wall_s": wall,
+        "realtime_factor": 1.0}
+    m = _summary([case(4, 4, [0.1] * 4, 60.0), case(4, 3, [0.1, 0.1, 0.1, 2.0], 80.0),
+                  case(3, 3, [0.2] * 3, 30.0)])
+    assert m["within_tolerance_share"] == pytest.approx(10 / 11)
+    assert m["position_error_cm_max"] == 2.0
+    assert m["wall_s_4_objects_median"] == 70.0  # the 3-object run does not count
+    assert math.isnan(_summary([])["position_error_cm_mean"])
