@@ -57,10 +57,12 @@ def test_geometric_finds_classifies_and_localises(frame):
     assert fork.has_handle and fork.mask is not None and fork.mask.dtype == bool
     apple = next(o for o in obs.objects if o.label == "apple")
     assert not apple.has_handle
-    # Grasp point: on the fork's handle, 45 mm behind its centre along its heading.
+    # Grasp point: the catalogue's, on the fork's handle behind its centre along its heading.
     spec = next(s for s in specs if s.label == "fork")
     yaw = math.radians(spec.yaw_deg)
-    expected = np.array(spec.xy) - 0.045 * np.array([math.cos(yaw), math.sin(yaw)])
+    behind = -load_catalogue()["fork"].grasp.xy[0]
+    assert behind > 0.01
+    expected = np.array(spec.xy) - behind * np.array([math.cos(yaw), math.sin(yaw)])
     assert np.linalg.norm(np.array(fork.grasp_xy) - expected) < 0.004
     assert fork.z == pytest.approx(0.75 + 0.012, abs=0.003)  # the handle's top, from depth
 

@@ -26,7 +26,7 @@ SETUPS = {  # the arm mounts of the shipped scenarios
     "tiago": [{"kind": "tiago", "base_xyz": [0.0, 0.62, 0.0], "base_yaw_deg": -90}],
 }
 SETUPS["both"] = SETUPS["ur3"] + SETUPS["tiago"]
-MAX_BUFFER_SEEDS = 40  # seeds scanned at most for a table that needs a buffer move
+MAX_BUFFER_SEEDS = 20  # seeds scanned at most for a table that needs a buffer move
 TARGETS = {
     "within_tolerance_share": (">=", 1.0),
     "position_error_cm_mean": ("<=", 0.3), "position_error_cm_max": ("<=", 0.5),
