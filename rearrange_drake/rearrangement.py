@@ -36,6 +36,9 @@ from rearrange_drake.timing import StageTimer
 DIFF_IK_PERIOD = 0.005  # s
 VELOCITY_SHARE = 0.8  # of each joint's rated velocity that differential IK may use
 PARK_HEIGHT = 0.35  # m above the table
+CENTERING_GAIN = 1.0  # 1/s: a redundant arm (TIAGo: torso + 7) drifts, in the null space of
+# the task, towards its working posture instead of running a joint into its limit on a long carry
+WORKING_REACH = 0.35  # m from the base towards the table centre, 10 cm up: the working posture
 
 
 class JointCommandSelector(LeafSystem):
@@ -82,6 +85,17 @@ def _visible_points(arm: ArmModel, q, camera, table_half) -> int:
         if abs(hit[0]) <= table_half[0] and abs(hit[1]) <= table_half[1]:
             seen += 1
     return seen
+
+
+def working_posture(arm: ArmModel) -> np.ndarray:
+    """Joints holding the gripper top-down WORKING_REACH in front of the base, 10 cm above the
+    table (home if IK cannot): the posture differential IK keeps a redundant arm near."""
+    base = arm.X_WB.translation()[:2]
+    towards = -base / max(float(np.linalg.norm(base)), 1e-9)
+    xy = base + WORKING_REACH * towards
+    q = solve_top_down(arm, [xy[0], xy[1], TABLE_HEIGHT + 0.1],
+                       math.atan2(towards[1], towards[0]) + math.pi / 2, arm.home)
+    return arm.home if q is None else q
 
 
 def park_candidates(arm: ArmModel, camera) -> list[RigidTransform]:
@@ -132,15 +146,17 @@ def add_rearrangement(builder, station: Station, scenario=None,
     builder.Connect(d.GetOutputPort("camera.pose"), perception.GetInputPort("camera_pose"))
 
     band = lambda a, b: one_arm_reaches(scenario, a, b)
+    reach = Reach(arms.values())  # memoised IK, shared by imagination and the planner
+    doable = lambda label, pick, place: bool(reach.carriers(label, pick, place))
     imagination = builder.AddSystem(ImaginationSystem(
         make_imaginer(scenario.imagination, scenario.camera), segmenter, scenario.imagination,
-        seed=scenario.seed, reach=band, timer=timer))
+        seed=scenario.seed, reach=band, doable=doable, timer=timer))
     imagination.set_name("imagination")
     builder.Connect(perception.GetOutputPort("observation"),
                     imagination.GetInputPort("observation"))
 
     ex = scenario.execution
-    planner = builder.AddSystem(PlannerSystem(Reach(arms.values()),
+    planner = builder.AddSystem(PlannerSystem(reach,
                                               Tolerance(ex.position_tolerance, ex.yaw_tolerance),
                                               timer=timer))
     planner.set_name("planner")
@@ -162,7 +178,8 @@ def add_rearrangement(builder, station: Station, scenario=None,
         params.set_joint_position_limits((arm.lower, arm.upper))
         v_max = VELOCITY_SHARE * arm.plant.GetVelocityUpperLimits()
         params.set_joint_velocity_limits((-v_max, v_max))
-        params.set_nominal_joint_position(arm.home)
+        params.set_nominal_joint_position(working_posture(arm))
+        params.set_joint_centering_gain(CENTERING_GAIN * np.eye(arm.plant.num_velocities()))
         ik = builder.AddSystem(DifferentialInverseKinematicsIntegrator(
             arm.plant, arm.plant.world_frame(), arm.grasp_frame, DIFF_IK_PERIOD, params))
         ik.set_name(f"{name}.diff_ik")

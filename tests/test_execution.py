@@ -142,7 +142,7 @@ def test_shifted_schedule_keeps_its_shape(ur3):
 
 
 def test_work_regions_grow_by_the_margin_and_overlap_only_when_they_meet():
-    from rearrange_drake.systems.lfd_source import regions_overlap, work_region
+    from rearrange_drake.planning.order import regions_overlap, work_region
     near = work_region([(0.0, -0.2), (0.1, -0.15)], margin=0.05)
     assert near == pytest.approx((-0.05, -0.25, 0.15, -0.1))
     far = work_region([(0.0, 0.2)], margin=0.05)

@@ -99,3 +99,24 @@ def test_random_tables_always_terminate(seed):
     assert order.passes <= 4 * n + 4
     assert {m.name for m in order.moves if not m.buffer} | set(order.unmovable) == \
         {i.name for i in items}
+
+
+def test_interleave_alternates_arms_working_apart_and_keeps_dependencies():
+    from rearrange_drake.planning.order import interleave_arms
+    from rearrange_drake.scene import Move
+    size = lambda label: (0.10, 0.02)
+    m = lambda k, arm, pick, place: Move(k, "fork", arm, (*pick, 0.0), (*place, 0.0), False)
+    near = [m(0, "ur3", (-0.3, -0.25), (-0.2, -0.25)), m(1, "ur3", (0.3, -0.25), (0.2, -0.25))]
+    far = [m(2, "tiago", (-0.3, 0.25), (-0.2, 0.25)), m(3, "tiago", (0.3, 0.25), (0.2, 0.25))]
+    order = interleave_arms(near + far, size)
+    assert [x.object_index for x in order] == [0, 2, 1, 3]
+    # The same object twice (a buffer move, then its goal) never swaps; nor do moves whose
+    # footprints meet: the TIAGo move places where the second UR3 move picks up.
+    again = m(0, "ur3", (-0.2, -0.25), (-0.1, -0.25))
+    blocked = m(4, "tiago", (0.3, 0.05), (0.3, -0.25))
+    order = interleave_arms([near[0], again, near[1], blocked], size)
+    idx = [(x.object_index, x.pick[:2]) for x in order]
+    assert idx.index((0, (-0.3, -0.25))) < idx.index((0, (-0.2, -0.25)))
+    assert idx.index((1, (0.3, -0.25))) < idx.index((4, (0.3, 0.05)))
+    # One arm: unchanged.
+    assert interleave_arms(near, size) == near

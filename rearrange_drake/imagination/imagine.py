@@ -100,6 +100,7 @@ class Judged:
     record: CandidateRecord
     observation: SceneObservation | None
     keep: list[int]  # indices (in the candidate's observation) of the objects that are goals
+    moves: tuple = ()  # (label, (x, y, yaw) now, (x, y, yaw) in the candidate) per object
 
 
 def judge(index: int, candidate: Candidate, observed, camera: CameraModel, segmenter,
@@ -124,12 +125,37 @@ def judge(index: int, candidate: Candidate, observed, camera: CameraModel, segme
                                    for o, j in zip(observed, chosen) if j >= 0)
     record = CandidateRecord(index, category, extra, tuple(obs.labels()),
                              tidiness(goal_items) if goal_items else 0.0, reachable)
-    return Judged(candidate, record, obs, keep)
+    moves = tuple((o.label, (*o.xy, o.yaw), (*obs.objects[j].xy, obs.objects[j].yaw))
+                  for o, j in zip(observed, chosen) if j >= 0)
+    return Judged(candidate, record, obs, keep, moves)
 
 
-def select(judged: list[Judged]) -> Judged | None:
+def select(judged: list[Judged], doable=None) -> Judged | None:
     """Exact first, then approx by fewest extras (a bounded loop over 1..max_extra); among a
-    tier, reachable candidates before unreachable ones, then the tidiest."""
+    tier, reachable candidates before unreachable ones, then the tidiest.
+
+    doable(label, pick, place) -> bool, when given, is the exact (and slower) test that an arm
+    can carry the object there: the candidates are tried in the order above and the first whose
+    every move is doable wins; if none is, the order above decides alone."""
+    if doable is not None:
+        for j in _in_preference_order(judged):  # bounded by the candidates
+            if all(doable(*move) for move in j.moves):
+                return j
+    return _preferred(judged)
+
+
+def _in_preference_order(judged: list[Judged]) -> list[Judged]:
+    out, rest = [], list(judged)
+    while rest:  # one candidate out per step
+        best = _preferred(rest)
+        if best is None:
+            break
+        out.append(best)
+        rest = [j for j in rest if j is not best]
+    return out
+
+
+def _preferred(judged: list[Judged]) -> Judged | None:
     tiers = [[j for j in judged if j.record.category == "exact"]]
     extras = sorted({j.record.extra for j in judged if j.record.category == "approx"})
     tiers += [[j for j in judged if j.record.category == "approx" and j.record.extra == e]
@@ -142,9 +168,10 @@ def select(judged: list[Judged]) -> Judged | None:
 
 
 def imagine_goal(observation: SceneObservation, imaginer, segmenter, spec, rng,
-                 reach=lambda pick_xy, place_xy: True) -> GoalScene:
+                 reach=lambda pick_xy, place_xy: True, doable=None) -> GoalScene:
     """The whole module for one observation: a GoalScene, valid or saying why not.
-    reach(pick_xy, place_xy): whether one arm reaches both points."""
+    reach(pick_xy, place_xy): whether one arm reaches both points (a quick band test);
+    doable(label, pick, place): whether an arm can carry the object so (see select)."""
     db = load_database(spec.prompts or None)
     labels = observation.labels()
     if not labels:
@@ -163,7 +190,7 @@ def imagine_goal(observation: SceneObservation, imaginer, segmenter, spec, rng,
     judged = [judge(k, c, observation.objects, observation.camera, segmenter, reach,
                     spec.max_extra) for k, c in enumerate(candidates)]
     records = tuple(j.record for j in judged)
-    best = select(judged)
+    best = select(judged, doable)
     if best is None:
         if all(c.intended == [] for c in candidates):
             reason = "no tidy layout of these objects fits the table within the arms' reach"

@@ -29,6 +29,7 @@ class ArmModel:
     X_WB: RigidTransform
     home: np.ndarray
     samples_in_body: dict  # body name -> [points in the body frame] on its collision shapes
+    fk_context: object = dc.field(default=None, repr=False, compare=False)  # made on first use
 
     @property
     def lower(self) -> np.ndarray:
@@ -42,7 +43,7 @@ class ArmModel:
         """World points on the arm's collision cylinders (axis and rim, at both ends and the
         middle of each):
         where the arm is, for visibility and clearance checks."""
-        context = self.plant.CreateDefaultContext()
+        context = self._scratch_context()
         self.plant.SetPositions(context, q)
         points = []
         for body_index in self.plant.GetBodyIndices(self.model):
@@ -53,9 +54,16 @@ class ArmModel:
         return np.array(points)
 
     def grasp_pose(self, q) -> RigidTransform:
-        context = self.plant.CreateDefaultContext()
+        context = self._scratch_context()
         self.plant.SetPositions(context, q)
         return self.grasp_frame.CalcPoseInWorld(context)
+
+    def _scratch_context(self):
+        """One context for forward kinematics, made on first use (making one per call costs
+        more than the kinematics)."""
+        if self.fk_context is None:
+            self.fk_context = self.plant.CreateDefaultContext()
+        return self.fk_context
 
 
 @functools.cache

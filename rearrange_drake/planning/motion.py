@@ -10,14 +10,14 @@ import dataclasses as dc
 import math
 
 import numpy as np
-from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.math import RigidTransform
 from pydrake.trajectories import PiecewisePolynomial, PiecewisePose
 
 from rearrange_drake.lfd.datasets import choose_dataset, load_dataset
 from rearrange_drake.lfd.relevance import generate_path
 from rearrange_drake.lfd.tpgmm import TaskFrame
 from rearrange_drake.models import TABLE_HEIGHT, load_catalogue
-from rearrange_drake.planning.arm_model import solve_ik_seeds, top_down_rotation
+from rearrange_drake.planning.arm_model import solve_ik, solve_ik_seeds, top_down_rotation
 from rearrange_drake.planning.grasp import fingertip_height, grasp_point_xy
 
 APPROACH = 0.10  # m above the grasp, on the way down and up
@@ -47,6 +47,7 @@ class MoveSchedule:
     widths: list[float]
     path_xy: np.ndarray  # the carried path in the table plane, for plots
     t_lift: float  # when the object should be off the table (grasp check)
+    q_above: np.ndarray  # joints at the first pose, on the branch the move was checked on
 
     @property
     def end(self) -> float:
@@ -65,19 +66,73 @@ class MoveSchedule:
                                                  np.array([self.widths + [self.widths[-1]]]))
 
 
-def jaw_yaws(pick_yaw: float, place_yaw: float, arm, pick_xyz, place_xyz, q_seed):
-    """Jaw closing directions at pick and place, and IK seeds, that the arm can do, or None."""
-    turn = math.remainder(place_yaw - pick_yaw, 2 * math.pi)
+@dc.dataclass(frozen=True)
+class JawPlan:
+    pick_yaw: float  # jaw closing direction at the pick (world)
+    turn: float  # how far the jaws (and the object) turn on the way, signed, may exceed pi
+    q_above: np.ndarray  # joints above the pick on the branch the whole move stays on
+
+
+MAX_JOINT_STEP = 1.0  # rad between checked poses at most CHECK_STEP apart: more is a branch change
+CHECK_STEP = 0.03  # m (and CHECK_TURN rad) between the poses checked along a move
+CHECK_TURN = 0.3
+
+
+def plan_jaws(pick_yaw: float, place_yaw: float, arm, pick_xyz, place_xyz, path_xy, q_seed,
+              approach: float, carry: float) -> JawPlan | None:
+    """Jaw directions and turn the arm can follow from pick to place without a joint running
+    into its limit, or None.
+
+    The jaws are symmetric (two closing directions at the pick) and the object's yaw change can
+    be made turning either way round (turn or turn - 2 pi sign(turn)). For each of the four, IK
+    is solved along the move (down to the grasp, up to carry height, along the carry, down to
+    the place) at poses CHECK_STEP apart, each seeded from the one before; the first option
+    with no joint jump over MAX_JOINT_STEP wins. Differential IK then tracks on that branch (a
+    wrist with +-120 degrees of roll cannot always turn the short way).
+    """
+    short = math.remainder(place_yaw - pick_yaw, 2 * math.pi)
+    turns = (short, short - math.copysign(2 * math.pi, short or 1.0))
+    path_xy = np.asarray(path_xy, float)
+    progress = _arc_fraction(path_xy)
+    z = pick_xyz[2]
     for flip in (0.0, math.pi):
         a = pick_yaw + math.pi / 2 + flip
-        b = a + turn
-        q0 = solve_ik_seeds(arm, RigidTransform(top_down_rotation(a), pick_xyz), q_seed)
-        if q0 is None:
+        q_above = solve_ik_seeds(arm, _top_down(pick_xyz, z + approach, a), q_seed)
+        if q_above is None:
             continue
-        q1 = solve_ik_seeds(arm, RigidTransform(top_down_rotation(b), place_xyz), q0)
-        if q1 is not None:
-            return a, b
+        for turn in turns:
+            poses = _vertical(pick_xyz, z + approach, z, a)
+            poses += _vertical(pick_xyz, z, z + carry, a)
+            length = float(np.sum(np.linalg.norm(np.diff(path_xy, axis=0), axis=1)))
+            n = max(2, math.ceil(max(length / CHECK_STEP, abs(turn) / CHECK_TURN)))
+            for u in np.linspace(0.0, 1.0, n + 1)[1:]:
+                xy = [np.interp(u, progress, path_xy[:, k]) for k in range(2)]
+                poses.append(_top_down(xy, z + carry, a + u * turn))
+            poses += _vertical(place_xyz, z + carry, z, a + turn)
+            if _follows(arm, poses, q_above):
+                return JawPlan(a, turn, q_above)
     return None
+
+
+def _top_down(xy, z: float, yaw: float) -> RigidTransform:
+    return RigidTransform(top_down_rotation(yaw), [xy[0], xy[1], z])
+
+
+def _vertical(xy, z0: float, z1: float, yaw: float) -> list:
+    """Poses from height z0 to z1 over xy, CHECK_STEP apart (z0 excluded)."""
+    n = max(1, math.ceil(abs(z1 - z0) / CHECK_STEP))
+    return [_top_down(xy, z, yaw) for z in np.linspace(z0, z1, n + 1)[1:]]
+
+
+def _follows(arm, poses, q_start) -> bool:
+    """Whether IK finds every pose in turn, each close (in joints) to the one before."""
+    q = q_start
+    for pose in poses:  # bounded by the poses
+        q_next = solve_ik(arm, pose, q)
+        if q_next is None or np.max(np.abs(q_next - q)) > MAX_JOINT_STEP:
+            return False
+        q = q_next
+    return True
 
 
 def lfd_path(start_xy, goal_xy, n: int = PATH_POINTS) -> np.ndarray:
@@ -139,13 +194,14 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
     pick_xy = grasp_point_xy(cls, move.pick[:2], move.pick[2])
     place_xy = grasp_point_xy(cls, move.place[:2], move.place[2])
     z = TABLE_HEIGHT + fingertip_height(cls)
-    yaws = jaw_yaws(move.pick[2], move.place[2], arm, [*pick_xy, z], [*place_xy, z], q_seed)
-    if yaws is None:
-        return None
-    a, b = yaws
-    r_pick, r_place = top_down_rotation(a), top_down_rotation(b)
-    up = lambda xy, h, r: RigidTransform(r, [xy[0], xy[1], z + h])
     path = lfd_path(pick_xy, place_xy)
+    jaws = plan_jaws(move.pick[2], move.place[2], arm, [*pick_xy, z], [*place_xy, z], path,
+                     q_seed, APPROACH, CARRY)
+    if jaws is None:
+        return None
+    a, turn = jaws.pick_yaw, jaws.turn
+    r_pick, r_place = top_down_rotation(a), top_down_rotation(a + turn)
+    up = lambda xy, h, r: RigidTransform(r, [xy[0], xy[1], z + h])
     keys = [up(pick_xy, APPROACH, r_pick), up(pick_xy, 0.0, r_pick)]
     times = [t0]
     for pose in keys[1:]:
@@ -158,14 +214,12 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
     times.append(times[-1] + _duration(keys[-2], lift))
     t_lift = times[-1]
     # Carry: the LfD path at carry height, timed as one smooth motion (at rest at both ends),
-    # the jaws turning with the distance covered.
+    # the jaws turning with the distance covered, the way plan_jaws checked.
     progress = _arc_fraction(path)
-    turn = float(r_pick.InvertAndCompose(r_place).ToAngleAxis().angle())
-    phases = _carry_phases(progress, _carry_duration(progress, path, turn))
+    phases = _carry_phases(progress, _carry_duration(progress, path, abs(turn)))
     t_carry = times[-1]
     for xy, u, tau in zip(path[1:], progress[1:], phases[1:]):
-        rot = r_pick.ToQuaternion().slerp(float(u), r_place.ToQuaternion())
-        keys.append(RigidTransform(RotationMatrix(rot), [xy[0], xy[1], z + CARRY]))
+        keys.append(up(xy, CARRY, top_down_rotation(a + float(u) * turn)))
         times.append(t_carry + tau)
     place = up(place_xy, PLACE_CLEARANCE, r_place)
     near = up(place_xy, PLACE_CLEARANCE + SET_DOWN_HEIGHT, r_place)
@@ -182,4 +236,4 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
     times.append(times[-1] + _duration(place, retreat))
     opening = min(OPEN, cls.grasp.width + JAW_MARGIN)
     widths = ([t0, t_close, t_open], [opening, CLOSED, opening])
-    return MoveSchedule(times, keys, *widths, np.array(path), t_lift)
+    return MoveSchedule(times, keys, *widths, np.array(path), t_lift, jaws.q_above)

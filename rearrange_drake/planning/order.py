@@ -134,3 +134,45 @@ def find_buffer(item: Item, where: dict, goals: dict, sizes: dict, table_half,
                 continue
             return (x, y, yaw % (2 * math.pi))
     return None
+
+
+WORKSPACE_MARGIN = 0.15  # m around where a gripper works: two arms whose regions, so grown, do
+# not overlap may move at the same time
+
+
+def work_region(points, margin: float = WORKSPACE_MARGIN) -> tuple:
+    """The axis-aligned box around the table points (x, y) an arm works over, grown by margin."""
+    xy = np.asarray([p[:2] for p in points], float).reshape(-1, 2)
+    lo, hi = xy.min(axis=0) - margin, xy.max(axis=0) + margin
+    return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+
+
+def regions_overlap(a: tuple, b: tuple) -> bool:
+    return a[0] <= b[2] and b[0] <= a[2] and a[1] <= b[3] and b[1] <= a[3]
+
+
+def interleave_arms(moves, size_of) -> list:
+    """The moves reordered so that consecutive ones belong to different arms working apart
+    (they can then run at the same time), wherever the order allows: a move stays after every
+    earlier move it depends on (the same object, or footprints at either end that meet).
+    Greedy and bounded: each step commits one move; with one arm the order is unchanged."""
+    moves = list(moves)
+    ends = [[_corners(size_of(m.label), p) for p in (m.pick, m.place)] for m in moves]
+
+    def dependent(i, j) -> bool:
+        if moves[i].object_index == moves[j].object_index:
+            return True
+        return any(obbs_overlap(a, b, CLEARANCE) for a in ends[i] for b in ends[j])
+
+    after = {j: [i for i in range(j) if dependent(i, j)] for j in range(len(moves))}
+    regions = [work_region([m.pick, m.place]) for m in moves]
+    remaining, out = list(range(len(moves))), []
+    while remaining:  # one move committed per step
+        ready = [k for k in remaining if not any(i in remaining for i in after[k])]
+        last = out[-1] if out else None
+        apart = [k for k in ready if last is not None and moves[k].arm != moves[last].arm
+                 and not regions_overlap(regions[k], regions[last])]
+        chosen = apart[0] if apart else ready[0]
+        out.append(chosen)
+        remaining.remove(chosen)
+    return [moves[k] for k in out]

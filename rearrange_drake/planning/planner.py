@@ -14,7 +14,7 @@ from rearrange_drake.geometry import yaw_error
 from rearrange_drake.models import TABLE_HEIGHT, TABLE_SIZE, load_catalogue
 from rearrange_drake.planning.arm_model import solve_top_down
 from rearrange_drake.planning.grasp import closing_yaw, fingertip_height, grasp_point_xy
-from rearrange_drake.planning.order import Item, plan_order
+from rearrange_drake.planning.order import Item, interleave_arms, plan_order
 from rearrange_drake.scene import Move, Plan
 
 LIFT = 0.10  # m above the grasp, the approach and carry clearance checked by IK
@@ -49,6 +49,24 @@ class Reach:
     def arms_for(self, label: str, *poses) -> list[str]:
         return [a for a in self.arms if all(self.solution(a, label, p) is not None
                                             for p in poses)]
+
+    def carriers(self, label: str, pick, place) -> list[str]:
+        """The arms that reach both ends and can follow the whole move in one grasp (the
+        jaws turning on the way, no joint at a limit): motion.plan_jaws, as execution runs it."""
+        return [a for a in self.arms_for(label, pick, place) if self._carries(a, label, pick, place)]
+
+    def _carries(self, arm: str, label: str, pick, place) -> bool:
+        from rearrange_drake.planning.motion import APPROACH, CARRY, lfd_path, plan_jaws
+        key = ("carry", arm, label, *(round(v, 3) for v in (*pick, *place)))
+        if key not in self._cache:
+            model = self.arms[arm]
+            cls = load_catalogue()[label]
+            a = grasp_point_xy(cls, pick[:2], pick[2])
+            b = grasp_point_xy(cls, place[:2], place[2])
+            z = TABLE_HEIGHT + fingertip_height(cls)
+            self._cache[key] = plan_jaws(pick[2], place[2], model, [*a, z], [*b, z],
+                                         lfd_path(a, b), model.home, APPROACH, CARRY) is not None
+        return self._cache[key]
 
     def point_reachable(self, xy) -> bool:
         """Whether some arm reaches a top-down grasp at table height here (any yaw)."""
@@ -87,10 +105,14 @@ def make_plan(observation, goal, reach: Reach, tol: Tolerance = Tolerance()) -> 
     for item in items:
         if item.start == item.goal:
             continue
-        if not reach.arms_for(labels[item.name], item.start, item.goal):
-            where = "its goal" if reach.arms_for(labels[item.name], item.start) else \
-                "where it stands"
-            unmovable.append((int(item.name), labels[item.name], f"no arm reaches {where}"))
+        label = labels[item.name]
+        if not reach.arms_for(label, item.start, item.goal):
+            where = "its goal" if reach.arms_for(label, item.start) else "where it stands"
+            unmovable.append((int(item.name), label, f"no arm reaches {where}"))
+            continue
+        if not reach.carriers(label, item.start, item.goal):
+            unmovable.append((int(item.name), label, "no arm can carry it to its goal in one "
+                              "grasp (a joint would reach its limit on the way)"))
             continue
         movable.append(item)
     fixed = [dc.replace(i, goal=i.start) for i in items if i not in movable]
@@ -98,12 +120,13 @@ def make_plan(observation, goal, reach: Reach, tol: Tolerance = Tolerance()) -> 
     moves = []
     for m in order.moves:
         label = labels[m.name]
-        arms = reach.arms_for(label, m.frm, m.to)
+        arms = reach.carriers(label, m.frm, m.to)
         if not arms:
-            unmovable.append((int(m.name), label, "no arm reaches its buffer spot"))
+            unmovable.append((int(m.name), label, "no arm can carry it to its buffer spot"))
             continue
         moves.append(Move(int(m.name), label, _nearest(arms, reach, m.frm), tuple(m.frm),
                           tuple(m.to), m.buffer))
+    moves = interleave_arms(moves, lambda label: catalogue[label].footprint())
     unmovable += [(int(n), labels[n], why) for n, why in order.unmovable.items()]
     # A slot no observed object fills: something was not seen (occluded, knocked out of view).
     filled = {j for j in goal.assignment if j >= 0}

@@ -12,12 +12,12 @@ re-syncs to the measured joints while a joint-space transit runs.
 
 The loop: park every arm out of the camera's view -> raise capture_request -> wait for the plan
 made from that capture -> execute its moves -> park -> capture again; it ends when a plan is
-empty or max_rounds are spent. Moves start in the plan's order; with two arms the next move
-starts while the other arm is still at work when their work regions (where the grippers go,
-grown by WORKSPACE_MARGIN) do not overlap, otherwise they take turns; an idle arm in the way
-backs off to a park pose first. After each lift the jaws are checked: closed on nothing means
-the grasp failed; that arm lets go and parks, the others finish, and the next capture replans
-(a retry).
+empty or max_rounds are spent. Moves start in the plan's order (the planner interleaves the
+arms where it can); with two arms the next move starts while the other arm still works when
+their work regions (where the grippers go, grown by planning.order.WORKSPACE_MARGIN) do not
+overlap, otherwise they take turns; an idle arm in the way backs off to a park pose first.
+After each lift the jaws are checked: closed on nothing means the grasp failed; that arm lets
+go and parks, the others finish, and the next capture replans (a retry).
 Every output reads only state and time (no direct feedthrough).
 """
 
@@ -30,8 +30,9 @@ from pydrake.systems.framework import LeafSystem
 from pydrake.trajectories import PiecewisePolynomial, PiecewisePose
 
 from rearrange_drake.models import TABLE_HEIGHT
-from rearrange_drake.planning.arm_model import solve_ik, solve_ik_seeds
+from rearrange_drake.planning.arm_model import solve_ik
 from rearrange_drake.planning.motion import OPEN, schedule_move
+from rearrange_drake.planning.order import regions_overlap, work_region
 from rearrange_drake.scene import Plan, SharedValue
 from rearrange_drake.timing import StageTimer
 
@@ -42,8 +43,6 @@ MAX_SETTLE = 5.0  # s waited at most for that after a park
 TRANSIT_SPEED_SHARE = 0.4  # of each joint's rated speed, in joint-space transits
 MIN_TRANSIT = 1.0  # s
 TRANSIT_HEIGHT = 0.25  # m above the table: joint-space transits pass this high
-WORKSPACE_MARGIN = 0.15  # m around where a move's gripper goes: two arms whose regions, so
-# grown, do not overlap move at the same time; otherwise they take turns
 
 
 @dc.dataclass(frozen=True)
@@ -78,17 +77,6 @@ class Busy:
     t_lift: float  # when to check its grasp; -1: checked, or nothing to check
     record: int
     region: tuple  # (x_min, y_min, x_max, y_max) of the table it works over, grown
-
-
-def work_region(points, margin: float = WORKSPACE_MARGIN) -> tuple:
-    """The axis-aligned box around the table points (x, y) an arm works over, grown by margin."""
-    xy = np.asarray(points, float).reshape(-1, 2)
-    lo, hi = xy.min(axis=0) - margin, xy.max(axis=0) + margin
-    return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
-
-
-def regions_overlap(a: tuple, b: tuple) -> bool:
-    return a[0] <= b[2] and b[0] <= a[2] and a[1] <= b[3] and b[1] <= a[3]
 
 
 @dc.dataclass(frozen=True)
@@ -213,6 +201,9 @@ class LfdTrajectorySource(LeafSystem):
         return command.joint is not None and context.get_time() < command.joint_end
 
     def _pose(self, context, arm) -> RigidTransform:
+        if self._joint_mode(context, arm):  # where the transit has the arm: differential IK
+            # follows the robot meanwhile, and is not asked to jump to the pose after it
+            return self._arms[arm].grasp_pose(self._joints(context, arm))
         pose = self.execution(context).command(arm).pose
         return RigidTransform(pose.GetPose(_clamp(context.get_time(), pose)).GetAsMatrix4())
 
@@ -379,11 +370,10 @@ class LfdTrajectorySource(LeafSystem):
         model = self._arms[move.arm]
         q_now = self._q(move.arm, context)
         schedule = schedule_move(move, model, 0.0, q_now)
-        q_above = None if schedule is None else solve_ik_seeds(model, schedule.poses[0], q_now)
-        if q_above is None:  # the planner's IK found it, this one does not: say so and skip
+        if schedule is None:  # the planner's IK found it, this one does not: say so and skip
             skipped = (ex.round, move.object_index, move.label, move.arm)
             return dc.replace(ex, skipped=ex.skipped + (skipped,))
-        above = schedule.poses[0]
+        above, q_above = schedule.poses[0], schedule.q_above
         joint, joint_end = _transit(_high_waypoints(model, q_now, above, q_above), t,
                                     model.plant.GetVelocityUpperLimits())
         schedule = schedule.shifted(joint_end)  # the Cartesian part starts after the transit
