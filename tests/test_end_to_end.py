@@ -37,6 +37,30 @@ def test_cutlery_is_tidied_within_tolerance(tmp_path):
     assert {"initial.png", "final.png", "imagined.png", "paths.png"} <= set(saved["files"])
 
 
+@pytest.mark.slow
+def test_an_object_out_of_every_arms_reach_is_reported_and_the_rest_tidied(tmp_path):
+    path = tmp_path / "far_apple.yaml"
+    path.write_text("""
+name: far_apple
+robots: [{kind: ur3, base_xyz: [0.0, -0.42, 0.75], base_yaw_deg: 90}]
+objects:
+  - {label: fork, xy: [-0.15, -0.15], yaw_deg: 30}
+  - {label: knife, xy: [0.06, -0.12], yaw_deg: 120}
+  - {label: apple, xy: [0.38, 0.26]}
+outputs: {replay: false}
+simulation: {duration: 120.0}
+""")
+    run_scenario(load_scenario(path), tmp_path / "out")
+    ex = json.loads((tmp_path / "out" / "report.json").read_text())["execution"]
+    assert ex["goal_valid"]
+    assert [(u["class"], u["why"]) for u in ex["unmovable"]] == [
+        ("apple", "no arm reaches where it stands")]
+    by_class = {o["class"]: o for o in ex["objects"]}
+    assert by_class["fork"]["within_tolerance"] and by_class["knife"]["within_tolerance"]
+    assert not by_class["apple"]["within_tolerance"] and by_class["apple"]["moved_m"] < 0.002
+    assert ex["end"] == "nothing more can be moved"
+
+
 def test_a_move_record_names_the_object_it_carried():
     record = MoveRecord(1, 0, "fork", "ur3", False, 0.0, 5.0, True, (), (0.10, 0.20, 0.0),
                         (-0.20, 0.00, 1.0))

@@ -120,9 +120,11 @@ def judge(index: int, candidate: Candidate, observed, camera: CameraModel, segme
         chosen = assign([(o.label, o.xy, o.yaw) for o in observed], slots)
         keep = sorted(j for j in chosen if j >= 0)
     goal_items = [(obs.objects[j].label, obs.objects[j].xy, obs.objects[j].yaw) for j in keep]
-    # Doable: one arm reaches both where each object stands and where it would go.
+    # Doable: one arm reaches both where each object stands and where it would go (an object
+    # no arm reaches where it stands is left out: no goal helps it, the planner reports it).
     reachable = bool(keep) and all(reach(o.xy, obs.objects[j].xy)
-                                   for o, j in zip(observed, chosen) if j >= 0)
+                                   for o, j in zip(observed, chosen)
+                                   if j >= 0 and reach(o.xy, o.xy))
     record = CandidateRecord(index, category, extra, tuple(obs.labels()),
                              tidiness(goal_items) if goal_items else 0.0, reachable)
     moves = tuple((o.label, (*o.xy, o.yaw), (*obs.objects[j].xy, obs.objects[j].yaw))
@@ -179,10 +181,12 @@ def imagine_goal(observation: SceneObservation, imaginer, segmenter, spec, rng,
                          "nothing on the table to tidy")
     prompts = make_prompts(labels, db)
     anchors = [tuple(np.mean([o.xy for o in observation.objects], axis=0))]
-    # A slot is worth proposing where one arm reaches it and an object of its class.
+    # A slot is worth proposing where one arm reaches it and an object of its class (any
+    # reachable slot for a class no arm reaches where it stands).
     picks: dict[str, list] = {}
     for o in observation.objects:
-        picks.setdefault(o.label, []).append(o.xy)
+        if reach(o.xy, o.xy):
+            picks.setdefault(o.label, []).append(o.xy)
     accept = lambda slot: any(reach(xy, slot.xy) for xy in picks.get(slot.label, [slot.xy]))
     group_anchors = {label: tuple(np.mean(xy, axis=0)) for label, xy in picks.items()}
     candidates = imaginer.imagine(labels, prompts, rng, accept=accept, anchors=anchors,

@@ -22,6 +22,7 @@ Every output reads only state and time (no direct feedthrough).
 """
 
 import dataclasses as dc
+import math
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -63,7 +64,7 @@ class MoveRecord:
 @dc.dataclass(frozen=True)
 class ArmCommand:
     joint: PiecewisePolynomial | None  # a joint-space transit, or None
-    joint_end: float  # the transit ends here; the Cartesian schedule takes over
+    joint_end: float  # the transit ends here; the Cartesian schedule takes over (inf: held)
     pose: PiecewisePose
     width: PiecewisePolynomial
 
@@ -271,7 +272,9 @@ class LfdTrajectorySource(LeafSystem):
         pose, q_park = self._park_target(arm, q_now)
         joint, joint_end = _transit(_high_waypoints(model, q_now, pose, q_park), t,
                                     model.plant.GetVelocityUpperLimits())
-        ex = ex.with_command(arm, ArmCommand(joint, joint_end, _hold_pose(pose, joint_end),
+        # Held in joint space until its next command: differential IK would let a redundant
+        # arm drift in its null space (towards its working posture), maybe into view.
+        ex = ex.with_command(arm, ArmCommand(joint, math.inf, _hold_pose(pose, joint_end),
                                              _constant_width(t)))
         parked = tuple(a for a in ex.parked if a != arm) + (arm,)
         return dc.replace(ex, parked=parked), joint_end
