@@ -95,7 +95,7 @@ def _bench(args) -> int:
     module = bench.load(args.benchmark)
     try:
         res = module.run(args)
-    except (ScenarioError, FileNotFoundError) as e:
+    except (ScenarioError, FileNotFoundError, bench.BenchArgumentError) as e:
         print(f"rearrange-drake: error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
     print(bench.format_table(res))

@@ -104,6 +104,16 @@ class RunReport:
         return "\n".join(lines)
 
 
+def _together(records) -> float:
+    """Simulated seconds during which moves of two different arms ran at once."""
+    total = 0.0
+    for i, a in enumerate(records):
+        for b in records[i + 1:]:
+            if a.arm != b.arm:
+                total += max(0.0, min(a.t_end, b.t_end) - max(a.t_start, b.t_start))
+    return total
+
+
 MOVE_MATCH = 0.03  # m: a move picked an object up from within this of it, or put it there
 
 
@@ -161,6 +171,7 @@ def execution_record(report: RunReport, scenario, goal, plan, execution, last_ob
         "tidiness": round(goal.tidiness, 4),
         "candidates": [dc.asdict(c) for c in goal.candidates],
         "rounds": execution.round, "grasp_retries": execution.retries,
+        "arms_together_s": round(_together(execution.records), 3),
         "end": execution.reason or execution.phase,
         "moves": [{"round": r.round, "class": r.label, "arm": r.arm, "buffer": r.buffer,
                    "t_start": round(r.t_start, 3), "t_end": round(r.t_end, 3),

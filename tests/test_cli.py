@@ -67,6 +67,15 @@ def test_bench_bad_scenario_is_exit_2(tmp_path):
     assert "cannot read" in result.stderr and "Traceback" not in result.stderr
 
 
+def test_bench_e2e_bad_options_are_exit_2(tmp_path):
+    result = _cli("bench", "e2e", "--scenarios", "", "--setups", "ur3,octopus")
+    assert result.returncode == 2
+    assert "--setups: unknown arm setup 'octopus'" in result.stderr
+    assert "Traceback" not in result.stderr
+    result = _cli("bench", "e2e", "--scenarios", str(tmp_path / "nowhere"))
+    assert result.returncode == 2 and "no such folder" in result.stderr
+
+
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
 

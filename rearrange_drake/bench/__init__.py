@@ -18,6 +18,10 @@ BENCHMARKS = {
 }
 
 
+class BenchArgumentError(ValueError):
+    """A benchmark option that cannot be used; the message names the option."""
+
+
 def load(name: str):
     return importlib.import_module(BENCHMARKS[name])
 

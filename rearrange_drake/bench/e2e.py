@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rearrange_drake.bench import result, target
+from rearrange_drake.bench import BenchArgumentError, result, target
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 SETUPS = {  # the arm mounts of the shipped scenarios
@@ -89,7 +89,7 @@ def _tables(args) -> list[dict]:
     setups = [s.strip() for s in args.setups.split(",") if s.strip()]
     for s in setups:
         if s not in SETUPS:
-            raise ValueError(f"--setups: unknown arm setup {s!r} (ur3, tiago, both)")
+            raise BenchArgumentError(f"--setups: unknown arm setup {s!r} (ur3, tiago, both)")
     tables = []
     for setup in setups:
         drawn = [random_table(setup, args.seed + k, args.duration) for k in range(args.tables)]
@@ -130,6 +130,7 @@ def run_case(case: tuple) -> dict:
         "unmovable": len(ex["unmovable"]), "moves": len(ex["moves"]),
         "buffer_moves": sum(m["buffer"] for m in ex["moves"]),
         "rounds": ex["rounds"], "grasp_retries": ex["grasp_retries"],
+        "arms_together_s": ex["arms_together_s"],
         "bystander_disturbance_mm": ex["bystander_disturbance_mm_max"],
         "end": ex["end"], "sim_s": round(report.sim_time_s, 3), "wall_s": round(wall, 2),
         "realtime_factor": round(report.realtime_factor, 3),
@@ -155,6 +156,7 @@ def _summary(cases: list[dict]) -> dict:
         "unmovable_total": sum(c["unmovable"] for c in cases),
         "runs_with_buffer_moves": sum(c["buffer_moves"] > 0 for c in cases),
         "rounds_mean": stat(np.mean, [c["rounds"] for c in cases]),
+        "arms_together_s_total": sum(c.get("arms_together_s", 0.0) for c in cases),
         "wall_s_4_objects_median": stat(statistics.median, four),
         "wall_s_median": stat(statistics.median, [c["wall_s"] for c in cases]),
         "realtime_factor_median": stat(statistics.median, [c["realtime_factor"] for c in cases]),
@@ -166,8 +168,10 @@ def run(args) -> dict:
     if args.scenarios:
         folder = Path(args.scenarios)
         if not folder.is_dir():
-            raise ValueError(f"--scenarios {folder}: no such folder")
+            raise BenchArgumentError(f"--scenarios {folder}: no such folder")
         cases += [("file", "scenario", str(p), args.keep) for p in sorted(folder.glob("*.yaml"))]
+    if args.tables < 0 or args.jobs < 1:
+        raise BenchArgumentError("--tables must be >= 0 and --jobs >= 1")
     cases += [("table", setup, raw, args.keep) for setup, raw in _tables(args)]
     if args.jobs > 1:
         import multiprocessing
