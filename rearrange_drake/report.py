@@ -124,7 +124,31 @@ def _is_move_of(record, obj: dict) -> bool:
     return near(record.pick, obj["initial"]["xyz"]) or near(record.place, obj["final"]["xyz"])
 
 
-def execution_record(report: RunReport, scenario, goal, plan, execution, last_observation) -> dict:
+def collisions(touches, records, objects) -> list[dict]:
+    """Arm-object contacts outside every move of that object by that arm: per (arm, object),
+    the first and last time and the number of samples."""
+    by_name = {o["name"]: o for o in objects}
+    out: dict = {}
+    for t, arm, name in touches:
+        obj = by_name.get(name)
+        if obj is None:
+            continue
+        own = any(r.arm == arm and r.label == obj["class"] and _is_move_of(r, obj) and
+                  r.t_start <= t <= r.t_end + CONTACT_GRACE for r in records)
+        if own:
+            continue
+        entry = out.setdefault((arm, name), {"arm": arm, "object": name, "t_first": t,
+                                             "t_last": t, "samples": 0})
+        entry["t_last"] = t
+        entry["samples"] += 1
+    return list(out.values())
+
+
+CONTACT_GRACE = 0.5  # s after a move ends in which its arm may still brush its object
+
+
+def execution_record(report: RunReport, scenario, goal, plan, execution, last_observation,
+                     touches=()) -> dict:
     """Per object: its goal slot (the imagined layout, matched to where objects ended), final
     pose from the plant and as last observed, errors (yaw modulo symmetry), tolerance; and the
     moves, rounds, retries, what could not be moved, and how far bystanders were pushed."""
@@ -187,4 +211,7 @@ def execution_record(report: RunReport, scenario, goal, plan, execution, last_ob
         "yaw_error_rad_mean": float(np.mean(yaw)) if yaw else float("nan"),
         "yaw_error_rad_max": float(np.max(yaw)) if yaw else float("nan"),
         "bystander_disturbance_mm_max": 1000 * max(bystanders) if bystanders else 0.0,
+        "collisions": (hits := collisions(touches, records, rows)),
+        "collisions_total": len(hits),
+        "arm_contact_samples": len(touches),  # every (t, arm, object) contact sampled
     }

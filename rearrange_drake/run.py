@@ -16,6 +16,7 @@ from pydrake.systems.framework import DiagramBuilder
 from rearrange_drake.report import RunReport, execution_record, object_pose_record
 from rearrange_drake.scenario import Scenario
 from rearrange_drake.station import Station, make_station
+from rearrange_drake.systems.contact_log import make_contact_log
 
 PROGRESS_STEP = 0.1  # simulated seconds between progress updates
 LOG_EVERY = 10.0  # simulated seconds between progress lines when stderr is not a terminal
@@ -136,6 +137,10 @@ def run_scenario(scenario: Scenario, out_dir, progress: Progress | None = None) 
     builder = DiagramBuilder()
     builder.AddSystem(station.diagram)
     rearrangement = add_rearrangement(builder, station)
+    contacts = builder.AddSystem(make_contact_log(station))
+    contacts.set_name("arm_contact_log")
+    for port in ("contact_results", "query_object"):
+        builder.Connect(station.diagram.GetOutputPort(port), contacts.GetInputPort(port))
     diagram = builder.Build()
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
@@ -185,7 +190,8 @@ def run_scenario(scenario: Scenario, out_dir, progress: Progress | None = None) 
     last = rearrangement.perception.GetOutputPort("observation").Eval(
         rearrangement.perception.GetMyContextFromRoot(context))
     ex = rearrangement.source.execution(source_context)
-    report.execution = execution_record(report, scenario, goal, plan, ex, last)
+    touches = contacts.samples(contacts.GetMyContextFromRoot(context))
+    report.execution = execution_record(report, scenario, goal, plan, ex, last, touches)
     # Wall time per stage inside the simulation; the rest of it is physics and control.
     stages = rearrangement.timer.record()
     inside = sum(v["s"] for v in stages.values())

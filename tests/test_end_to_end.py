@@ -30,6 +30,8 @@ def test_cutlery_is_tidied_within_tolerance(tmp_path):
         assert obj["yaw_error_rad"] <= tol.yaw_tolerance
         assert obj["arms"] == ["ur3"] and not obj["bystander"]
     assert all(m["grasped"] for m in ex["moves"])
+    # The contact log saw the gripper hold each object, and nothing else touched.
+    assert ex["arm_contact_samples"] > 4 * 20 and ex["collisions_total"] == 0
     # Every stage was timed, and physics is what is left of the simulation's wall time.
     assert {"perception", "imagination", "planning", "trajectories", "parking",
             "physics_and_control"} <= set(ex["stage_s"])
@@ -69,6 +71,21 @@ def test_a_move_record_names_the_object_it_carried():
     bystander = {"initial": {"xyz": [0.15, 0.20, 0.75]}, "final": {"xyz": [0.15, 0.20, 0.75]}}
     assert _is_move_of(record, picked) and _is_move_of(record, placed)
     assert not _is_move_of(record, bystander)
+
+
+def test_contacts_outside_a_move_of_that_object_are_collisions():
+    from rearrange_drake.report import collisions
+    move = MoveRecord(1, 0, "fork", "ur3", False, 2.0, 10.0, True, (), (0.10, 0.20, 0.0),
+                      (-0.20, 0.00, 1.0))
+    fork = {"name": "fork_0", "class": "fork", "initial": {"xyz": [0.1, 0.2, 0.75]},
+            "final": {"xyz": [-0.2, 0.0, 0.75]}}
+    cup = {"name": "cup_0", "class": "cup", "initial": {"xyz": [0.3, 0.0, 0.75]},
+           "final": {"xyz": [0.3, 0.0, 0.75]}}
+    touches = [(3.0, "ur3", "fork_0"), (12.0, "ur3", "fork_0"), (4.0, "ur3", "cup_0"),
+               (4.05, "ur3", "cup_0"), (5.0, "tiago", "fork_0")]
+    hits = {(h["arm"], h["object"]): h for h in collisions(touches, [move], [fork, cup])}
+    assert set(hits) == {("ur3", "cup_0"), ("ur3", "fork_0"), ("tiago", "fork_0")}
+    assert hits[("ur3", "cup_0")]["samples"] == 2 and hits[("ur3", "fork_0")]["t_first"] == 12.0
 
 
 def test_random_tables_are_valid_scenarios_of_three_to_six_objects():

@@ -132,6 +132,7 @@ def run_case(case: tuple) -> dict:
         "rounds": ex["rounds"], "grasp_retries": ex["grasp_retries"],
         "arms_together_s": ex["arms_together_s"],
         "bystander_disturbance_mm": ex["bystander_disturbance_mm_max"],
+        "collisions": ex["collisions_total"],
         "end": ex["end"], "sim_s": round(report.sim_time_s, 3), "wall_s": round(wall, 2),
         "realtime_factor": round(report.realtime_factor, 3),
         "stage_s": ex.get("stage_s", {}),
@@ -152,6 +153,7 @@ def _summary(cases: list[dict]) -> dict:
         "bystander_disturbance_mm_max": max((c["bystander_disturbance_mm"] for c in cases),
                                             default=math.nan),
         "grasp_retries_total": sum(c["grasp_retries"] for c in cases),
+        "collisions_total": sum(c.get("collisions", 0) for c in cases),
         "objects_without_goal": sum(c["no_goal"] for c in cases),
         "unmovable_total": sum(c["unmovable"] for c in cases),
         "runs_with_buffer_moves": sum(c["buffer_moves"] > 0 for c in cases),
@@ -193,12 +195,13 @@ def run(args) -> dict:
 
 
 def report(res: dict) -> str:
-    lines = ["case                          obj  in-tol  pos max cm  yaw max   moves buf  "
-             "retry  bystander mm  wall s  rtf"]
+    lines = [("case                          obj  in-tol  pos max cm  yaw max   moves buf  "
+              "retry  hits  bystander mm  wall s  rtf")]
     for c in res["cases"]:
         lines.append(f"{c['case'][:28]:28s}  {c['objects']:3d}  {c['within_tolerance']:3d}/"
                      f"{c['objects']:<2d}  {c['position_error_cm_max']:10.2f}  "
                      f"{c['yaw_error_rad_max']:7.4f}  {c['moves']:5d} {c['buffer_moves']:3d}  "
-                     f"{c['grasp_retries']:5d}  {c['bystander_disturbance_mm']:12.1f}  "
+                     f"{c['grasp_retries']:5d}  {c.get('collisions', 0):4d}  "
+                     f"{c['bystander_disturbance_mm']:12.1f}  "
                      f"{c['wall_s']:6.1f}  {c['realtime_factor']:.2f}")
     return "\n".join(lines)

@@ -1,0 +1,75 @@
+"""ArmContactLog: which objects each arm (its links or its gripper) touched, and when.
+
+Inputs: contact_results and query_object (the station's ports of those names). Every period it
+reads the plant's contacts (point pairs and hydroelastic surfaces) and appends a sample
+(t, arm, object) for each arm-object pair in contact. The report compares these samples with
+the moves: contact outside a move of that object by that arm is a collision.
+"""
+
+import dataclasses as dc
+
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import QueryObject
+from pydrake.multibody.plant import ContactResults
+from pydrake.systems.framework import LeafSystem
+
+from rearrange_drake.scene import SharedValue
+
+PERIOD = 0.05  # s between samples
+
+
+@dc.dataclass(frozen=True)
+class ContactSamples(SharedValue):
+    samples: tuple = ()  # ((t, arm name, object name), ...)
+
+
+def make_contact_log(station, period: float = PERIOD) -> "ArmContactLog":
+    """An ArmContactLog for every arm (links and gripper) and object of a station."""
+    plant = station.plant
+    arms = {int(i): arm.name for arm in station.arms.values()
+            for model in (arm.model, arm.gripper) for i in plant.GetBodyIndices(model)}
+    objects = {int(station.object_body(name).index()): name for name in station.objects}
+    return ArmContactLog(plant, arms, objects, period)
+
+
+class ArmContactLog(LeafSystem):
+    def __init__(self, plant, arm_bodies: dict, object_bodies: dict, period: float = PERIOD):
+        """arm_bodies: body index (int) -> arm name (arm links and gripper); object_bodies:
+        body index (int) -> object name."""
+        super().__init__()
+        self._plant, self._arm_bodies, self._object_bodies = plant, arm_bodies, object_bodies
+        self._contacts = self.DeclareAbstractInputPort("contact_results",
+                                                       AbstractValue.Make(ContactResults()))
+        self._query = self.DeclareAbstractInputPort("query_object",
+                                                    AbstractValue.Make(QueryObject()))
+        self._log = self.DeclareAbstractState(AbstractValue.Make(ContactSamples()))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
+
+    def samples(self, context) -> tuple:
+        return context.get_abstract_state(self._log).get_value().samples
+
+    def _pairs(self, context):
+        """(body index, body index) of every contact now."""
+        results = self._contacts.Eval(context)
+        for k in range(results.num_point_pair_contacts()):
+            info = results.point_pair_contact_info(k)
+            yield info.bodyA_index(), info.bodyB_index()
+        if results.num_hydroelastic_contacts():
+            inspector = self._query.Eval(context).inspector()
+            body = lambda g: self._plant.GetBodyFromFrameId(inspector.GetFrameId(g)).index()
+            for k in range(results.num_hydroelastic_contacts()):
+                surface = results.hydroelastic_contact_info(k).contact_surface()
+                yield body(surface.id_M()), body(surface.id_N())
+
+    def _update(self, context, state) -> None:
+        found = set()
+        for a, b in self._pairs(context):
+            a, b = int(a), int(b)
+            for x, y in ((a, b), (b, a)):
+                if x in self._arm_bodies and y in self._object_bodies:
+                    found.add((self._arm_bodies[x], self._object_bodies[y]))
+        if found:
+            t = round(context.get_time(), 3)
+            old = self.samples(context)
+            new = old + tuple((t, arm, obj) for arm, obj in sorted(found))
+            state.get_mutable_abstract_state(self._log).set_value(ContactSamples(new))
