@@ -149,3 +149,29 @@ def test_work_regions_grow_by_the_margin_and_overlap_only_when_they_meet():
     assert not regions_overlap(near, far) and not regions_overlap(far, near)
     touching = work_region([(0.0, -0.05)], margin=0.05)
     assert regions_overlap(near, touching) and regions_overlap(touching, near)
+
+
+class _TurnLimitedReach:
+    """Stands in for Reach: one arm that carries anything turning at most `limit` rad."""
+
+    def __init__(self, limit):
+        self.limit = limit
+
+    def carriers(self, label, pick, place):
+        return ["arm"] if abs(math.remainder(place[2] - pick[2], 2 * math.pi)) <= self.limit \
+            else []
+
+
+def test_a_turn_too_large_for_one_grasp_is_split_by_turning_in_place_first():
+    from rearrange_drake.planning.planner import _footprint, regrasp_yaw
+    reach = _TurnLimitedReach(1.6)
+    start, goal = (0.0, 0.0, 0.0), (0.2, 0.1, 3.0)
+    yaw = regrasp_yaw(reach, "fork", start, goal, [])
+    assert yaw is not None
+    assert reach.carriers("fork", start, (0, 0, yaw)) and reach.carriers("fork", (0, 0, yaw), goal)
+    # A neighbour where the turned fork would sweep: that yaw is not used.
+    blocker = _footprint("knife", (0.06 * math.cos(yaw), 0.06 * math.sin(yaw), yaw))
+    other = regrasp_yaw(reach, "fork", start, goal, [blocker])
+    assert other is None or abs(math.remainder(other - yaw, 2 * math.pi)) > 0.1
+    # Nothing helps when even half the turn is too much.
+    assert regrasp_yaw(_TurnLimitedReach(0.3), "fork", start, goal, []) is None

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from rearrange_drake.geometry import yaw_error
+from rearrange_drake.geometry import obb_corners, obbs_overlap, yaw_error
 from rearrange_drake.models import TABLE_HEIGHT, TABLE_SIZE, load_catalogue
 from rearrange_drake.planning.arm_model import solve_top_down
 from rearrange_drake.planning.grasp import closing_yaw, fingertip_height, grasp_point_xy
@@ -102,6 +102,7 @@ def make_plan(observation, goal, reach: Reach, tol: Tolerance = Tolerance()) -> 
     half = (TABLE_SIZE[0] / 2, TABLE_SIZE[1] / 2)
     # A reachable goal first: an object no arm can carry stays (reported), the others go on.
     movable = []
+    turned = {}  # item name -> yaw it is first turned to where it stands (a regrasp)
     for item in items:
         if item.start == item.goal:
             continue
@@ -111,21 +112,31 @@ def make_plan(observation, goal, reach: Reach, tol: Tolerance = Tolerance()) -> 
             unmovable.append((int(item.name), label, f"no arm reaches {where}"))
             continue
         if not reach.carriers(label, item.start, item.goal):
-            unmovable.append((int(item.name), label, "no arm can carry it to its goal in one "
-                              "grasp (a joint would reach its limit on the way)"))
-            continue
+            others = [_footprint(labels[i.name], i.start) for i in items if i is not item]
+            yaw = regrasp_yaw(reach, label, item.start, item.goal, others)
+            if yaw is None:
+                unmovable.append((int(item.name), label, "no arm can carry it to its goal, in "
+                                  "one grasp or turning it where it stands first (a joint "
+                                  "would reach its limit on the way)"))
+                continue
+            turned[item.name] = yaw
         movable.append(item)
     fixed = [dc.replace(i, goal=i.start) for i in items if i not in movable]
+    by_name = {i.name: i for i in items}
     order = plan_order(movable + fixed, half, tol.position, tol.yaw, reach.point_reachable)
     moves = []
     for m in order.moves:
         label = labels[m.name]
-        arms = reach.carriers(label, m.frm, m.to)
-        if not arms:
-            unmovable.append((int(m.name), label, "no arm can carry it to its buffer spot"))
-            continue
-        moves.append(Move(int(m.name), label, _nearest(arms, reach, m.frm), tuple(m.frm),
-                          tuple(m.to), m.buffer))
+        legs = [(tuple(m.frm), tuple(m.to), m.buffer)]
+        if m.name in turned and not m.buffer and m.frm == by_name[m.name].start:
+            mid = (m.frm[0], m.frm[1], turned.pop(m.name))
+            legs = [(tuple(m.frm), mid, True), (mid, tuple(m.to), False)]
+        for frm, to, buffer in legs:
+            arms = reach.carriers(label, frm, to)
+            if not arms:
+                unmovable.append((int(m.name), label, "no arm can carry it to its buffer spot"))
+                break
+            moves.append(Move(int(m.name), label, _nearest(arms, reach, frm), frm, to, buffer))
     moves = interleave_arms(moves, lambda label: catalogue[label].footprint())
     unmovable += [(int(n), labels[n], why) for n, why in order.unmovable.items()]
     # A slot no observed object fills: something was not seen (occluded, knocked out of view).
@@ -135,6 +146,28 @@ def make_plan(observation, goal, reach: Reach, tol: Tolerance = Tolerance()) -> 
             unmovable.append((-1, slot.label, "its goal slot is empty and no such object is "
                                               "seen on the table"))
     return Plan(tuple(moves), observation.capture_id, tuple(sorted(unmovable)))
+
+
+REGRASP_YAWS = 7  # yaws tried for turning an object where it stands before carrying it
+
+
+def _footprint(label: str, pose) -> np.ndarray:
+    return obb_corners(pose[:2], load_catalogue()[label].footprint(), pose[2])
+
+
+def regrasp_yaw(reach: Reach, label: str, start, goal, others) -> float | None:
+    """A yaw to turn the object to where it stands, first, so that one arm can then carry it
+    to its goal: both legs doable by the same arm, the turned footprint clear of the others'
+    (footprint corners). Tried nearest the goal's yaw first; None if none works (bounded)."""
+    yaws = [start[2] + 2 * math.pi * k / (REGRASP_YAWS + 1) for k in range(1, REGRASP_YAWS + 1)]
+    yaws.sort(key=lambda y: abs(math.remainder(y - goal[2], 2 * math.pi)))
+    for yaw in yaws:
+        mid = (start[0], start[1], yaw)
+        if any(obbs_overlap(_footprint(label, mid), c, 0.005) for c in others):
+            continue
+        if set(reach.carriers(label, start, mid)) & set(reach.carriers(label, mid, goal)):
+            return yaw % (2 * math.pi)
+    return None
 
 
 def _nearest(arms, reach: Reach, pose) -> str:
