@@ -373,9 +373,11 @@ class LfdTrajectorySource(LeafSystem):
         model = self._arms[move.arm]
         q_now = self._q(move.arm, context)
         schedule = schedule_move(move, model, 0.0, q_now)
-        if schedule is None:  # the planner's IK found it, this one does not: say so and skip
+        if schedule is None:  # the planner's IK found it, this one does not: say so, skip it
+            # and the object's later moves this round (they start where this one would end)
             skipped = (ex.round, move.object_index, move.label, move.arm)
-            return dc.replace(ex, skipped=ex.skipped + (skipped,))
+            rest = tuple(m for m in ex.queue if m.object_index != move.object_index)
+            return dc.replace(ex, skipped=ex.skipped + (skipped,), queue=rest)
         above, q_above = schedule.poses[0], schedule.q_above
         joint, joint_end = _transit(_high_waypoints(model, q_now, above, q_above), t,
                                     model.plant.GetVelocityUpperLimits())
