@@ -125,25 +125,41 @@ def _is_move_of(record, obj: dict) -> bool:
 
 
 def collisions(touches, records, objects) -> list[dict]:
-    """Arm-object contacts outside every move of that object by that arm: per (arm, object),
-    the first and last time and the number of samples."""
-    by_name = {o["name"]: o for o in objects}
-    out: dict = {}
-    for t, arm, name in touches:
-        obj = by_name.get(name)
-        if obj is None:
+    """Arm-object contacts that no move explains: per (arm, object), the first and last time
+    and the number of samples.
+
+    Samples (t, arm, object, x, y) are grouped into episodes (consecutive samples of the same
+    pair); an episode is the arm's own work if, when it began, that arm was running a move of
+    an object of this class that picked it up from within MOVE_MATCH of where it then stood,
+    or was putting it down there (contact may begin at the grasp, or at the release)."""
+    names = {o["name"]: o["class"] for o in objects}
+    episodes: dict = {}
+    for t, arm, name, x, y in touches:
+        if name not in names:
             continue
-        own = any(r.arm == arm and r.label == obj["class"] and _is_move_of(r, obj) and
-                  r.t_start <= t <= r.t_end + CONTACT_GRACE for r in records)
-        if own:
-            continue
-        entry = out.setdefault((arm, name), {"arm": arm, "object": name, "t_first": t,
-                                             "t_last": t, "samples": 0})
-        entry["t_last"] = t
-        entry["samples"] += 1
-    return list(out.values())
+        runs = episodes.setdefault((arm, name), [])
+        if runs and t - runs[-1]["t_last"] <= EPISODE_GAP:
+            runs[-1]["t_last"] = t
+            runs[-1]["samples"] += 1
+        else:
+            runs.append({"t_first": t, "t_last": t, "samples": 1, "xy": (x, y)})
+    out = []
+    for (arm, name), runs in episodes.items():
+        hits = [e for e in runs if not _explained(e, arm, names[name], records)]
+        if hits:
+            out.append({"arm": arm, "object": name, "t_first": hits[0]["t_first"],
+                        "t_last": hits[-1]["t_last"], "samples": sum(e["samples"] for e in hits)})
+    return out
 
 
+def _explained(episode: dict, arm: str, label: str, records) -> bool:
+    t, (x, y) = episode["t_first"], episode["xy"]
+    near = lambda p: bool(p) and math.hypot(p[0] - x, p[1] - y) <= MOVE_MATCH
+    return any(r.arm == arm and r.label == label and r.t_start <= t <= r.t_end + CONTACT_GRACE
+               and (near(r.pick) or near(r.place)) for r in records)
+
+
+EPISODE_GAP = 0.2  # s: samples of one pair further apart than this are separate contacts
 CONTACT_GRACE = 0.5  # s after a move ends in which its arm may still brush its object
 
 

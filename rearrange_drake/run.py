@@ -139,7 +139,7 @@ def run_scenario(scenario: Scenario, out_dir, progress: Progress | None = None) 
     rearrangement = add_rearrangement(builder, station)
     contacts = builder.AddSystem(make_contact_log(station))
     contacts.set_name("arm_contact_log")
-    for port in ("contact_results", "query_object"):
+    for port in ("contact_results", "query_object", "body_poses"):
         builder.Connect(station.diagram.GetOutputPort(port), contacts.GetInputPort(port))
     diagram = builder.Build()
     simulator = Simulator(diagram)

@@ -73,19 +73,20 @@ def test_a_move_record_names_the_object_it_carried():
     assert not _is_move_of(record, bystander)
 
 
-def test_contacts_outside_a_move_of_that_object_are_collisions():
+def test_contacts_no_move_explains_are_collisions():
     from rearrange_drake.report import collisions
     move = MoveRecord(1, 0, "fork", "ur3", False, 2.0, 10.0, True, (), (0.10, 0.20, 0.0),
                       (-0.20, 0.00, 1.0))
-    fork = {"name": "fork_0", "class": "fork", "initial": {"xyz": [0.1, 0.2, 0.75]},
-            "final": {"xyz": [-0.2, 0.0, 0.75]}}
-    cup = {"name": "cup_0", "class": "cup", "initial": {"xyz": [0.3, 0.0, 0.75]},
-           "final": {"xyz": [0.3, 0.0, 0.75]}}
-    touches = [(3.0, "ur3", "fork_0"), (12.0, "ur3", "fork_0"), (4.0, "ur3", "cup_0"),
-               (4.05, "ur3", "cup_0"), (5.0, "tiago", "fork_0")]
+    fork = {"name": "fork_0", "class": "fork"}
+    cup = {"name": "cup_0", "class": "cup"}
+    touches = [(3.0 + 0.05 * k, "ur3", "fork_0", 0.1 - 0.01 * k, 0.2) for k in range(20)]
+    touches += [(12.0, "ur3", "fork_0", -0.2, 0.0),  # after the move: the arm came back
+                (4.0, "ur3", "cup_0", 0.3, 0.0), (4.05, "ur3", "cup_0", 0.3, 0.0),
+                (5.0, "tiago", "fork_0", -0.05, 0.1)]  # the other arm, mid-carry
     hits = {(h["arm"], h["object"]): h for h in collisions(touches, [move], [fork, cup])}
     assert set(hits) == {("ur3", "cup_0"), ("ur3", "fork_0"), ("tiago", "fork_0")}
-    assert hits[("ur3", "cup_0")]["samples"] == 2 and hits[("ur3", "fork_0")]["t_first"] == 12.0
+    assert hits[("ur3", "cup_0")]["samples"] == 2
+    assert hits[("ur3", "fork_0")]["t_first"] == 12.0 and hits[("ur3", "fork_0")]["samples"] == 1
 
 
 def test_random_tables_are_valid_scenarios_of_three_to_six_objects():

@@ -1,15 +1,16 @@
 """ArmContactLog: which objects each arm (its links or its gripper) touched, and when.
 
-Inputs: contact_results and query_object (the station's ports of those names). Every period it
-reads the plant's contacts (point pairs and hydroelastic surfaces) and appends a sample
-(t, arm, object) for each arm-object pair in contact. The report compares these samples with
-the moves: contact outside a move of that object by that arm is a collision.
+Inputs: contact_results, query_object and body_poses (the station's ports of those names).
+Every period it reads the plant's contacts (point pairs and hydroelastic surfaces) and appends
+a sample (t, arm, object, x, y) for each arm-object pair in contact, with where the object is.
+The report compares these samples with the moves (report.collisions).
 """
 
 import dataclasses as dc
 
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import QueryObject
+from pydrake.math import RigidTransform
 from pydrake.multibody.plant import ContactResults
 from pydrake.systems.framework import LeafSystem
 
@@ -20,7 +21,7 @@ PERIOD = 0.05  # s between samples
 
 @dc.dataclass(frozen=True)
 class ContactSamples(SharedValue):
-    samples: tuple = ()  # ((t, arm name, object name), ...)
+    samples: tuple = ()  # ((t, arm name, object name, x, y), ...)
 
 
 def make_contact_log(station, period: float = PERIOD) -> "ArmContactLog":
@@ -42,6 +43,8 @@ class ArmContactLog(LeafSystem):
                                                        AbstractValue.Make(ContactResults()))
         self._query = self.DeclareAbstractInputPort("query_object",
                                                     AbstractValue.Make(QueryObject()))
+        self._poses = self.DeclareAbstractInputPort("body_poses",
+                                                    AbstractValue.Make([RigidTransform()]))
         self._log = self.DeclareAbstractState(AbstractValue.Make(ContactSamples()))
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
 
@@ -70,6 +73,10 @@ class ArmContactLog(LeafSystem):
                     found.add((self._arm_bodies[x], self._object_bodies[y]))
         if found:
             t = round(context.get_time(), 3)
-            old = self.samples(context)
-            new = old + tuple((t, arm, obj) for arm, obj in sorted(found))
+            poses = self._poses.Eval(context)
+            where = {obj: poses[index].translation()
+                     for index, obj in self._object_bodies.items()}
+            new = self.samples(context) + tuple(
+                (t, arm, obj, round(float(where[obj][0]), 4), round(float(where[obj][1]), 4))
+                for arm, obj in sorted(found))
             state.get_mutable_abstract_state(self._log).set_value(ContactSamples(new))
