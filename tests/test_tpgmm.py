@@ -152,3 +152,31 @@ def test_kl_divergence_closed_form():
     assert kl_gaussian([0.0], [[1.0]], [1.0], [[2.0]]) == pytest.approx(0.5 * math.log(2))
     with pytest.raises(np.linalg.LinAlgError):
         kl_gaussian(np.zeros(2), np.eye(2), np.zeros(2), np.zeros((2, 2)))
+
+
+def test_demonstrations_that_would_leave_the_workspace_are_dropped():
+    # Half the demonstrations bow far to one side: carried to a bowed move near the top of
+    # a 1.3-wide workspace, they leave it, and so does the path of all eight. (No KL pruning:
+    # threshold above 1, so only the workspace decides.)
+    demos = demo_set(n=4, seed=1, bow=0.1) + demo_set(n=4, seed=2, bow=1.5)
+    frames = start_goal_frames(bowed_path([-0.6, 0.5], [0.6, 0.5], bow=0.5))
+    times = np.linspace(0, 1, 100)
+    box = ((-1.3, -1.3), (1.3, 1.3))
+    plain = generate_path(demos, frames, times, LfdConfig(n_states=8, threshold=1.5)).path
+    assert np.abs(plain).max() > 1.3
+    result = generate_path(demos, frames, times, LfdConfig(n_states=8, threshold=1.5,
+                                                           workspace=box, end_tolerance=0.05))
+    assert np.abs(result.path).max() <= 1.3
+    assert result.selection.outside == [4, 5, 6, 7] and result.selection.kept == [0, 1, 2, 3]
+    assert np.linalg.norm(result.path[0] - [-0.6, 0.5]) < 0.05
+
+
+def test_a_second_dataset_is_used_when_the_first_path_leaves_the_workspace():
+    from rearrange_drake.lfd.relevance import generate_path_from
+    wide, tight = demo_set(n=6, seed=3, bow=1.0), demo_set(n=6, seed=4, bow=0.1)
+    frames = start_goal_frames(bowed_path([-0.6, 0.8], [0.6, 0.8]))
+    config = LfdConfig(n_states=8, workspace=((-1.2, -1.2), (1.2, 1.2)), end_tolerance=0.05)
+    result, used = generate_path_from([wide, tight], frames, config)
+    assert used == 1 and np.abs(result.path).max() <= 1.2
+    _, used = generate_path_from([tight, wide], frames, config)
+    assert used == 0

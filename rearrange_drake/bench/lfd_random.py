@@ -4,12 +4,16 @@ Random start/goal frame pairs in the demonstrations' workspace [-1, 1]^2, orient
 from [0, 360) degrees. A path is feasible when it is finite, stays inside the workspace limits
 (|x|, |y| <= 1.2, the paper's range), and starts and ends within `--tol` of its frames.
 
-- ours vs tpgmm: relevance selection or not, on the oriented dataset the planner picks
-  (left->right or right->left by the move's direction; short below 200 camera pixels = 0.625
-  units, long above, as in the paper's set-up);
-- ours_mixed: ours on the mixed dataset (paper Fig. 10);
-- by distance: 50-200 pixel moves (paper Table 3), short and long datasets, and the planner's
-  choice (`ours_min_feasible_share_by_distance` is its worst distance).
+- ours vs tpgmm: ours is relevance selection, workspace-aware (a demonstration whose transfer
+  leaves the workspace is dropped when the path would) on the oriented dataset the planner
+  picks (left->right or right->left by the move's direction; short below 200 camera pixels =
+  0.625 units, long above, as in the paper's set-up), falling back to the other length of the
+  same direction when that path still leaves the workspace; tpgmm is classic TPGMM on the
+  picked dataset (all demonstrations, no workspace);
+- ours_mixed: ours on the mixed dataset alone (paper Fig. 10);
+- by distance: 50-200 pixel moves (paper Table 3), ours on the short and on the long dataset
+  alone, and the planner's choice with its fallback (`ours_min_feasible_share_by_distance` is
+  its worst distance).
 Speed: fit + selection + reproduction of one 200-point path from 25 demonstrations.
 """
 
@@ -51,10 +55,28 @@ def _datasets(folder: Path) -> dict:
     return {key: load_paper_demos(folder / name) for key, name in names.items()}
 
 
+def _config(tol: float = 0.05):
+    from rearrange_drake.lfd.relevance import LfdConfig
+    return LfdConfig(workspace=((-WORKSPACE, -WORKSPACE), (WORKSPACE, WORKSPACE)),
+                     end_tolerance=tol)
+
+
 def _path(demos, frames, select: bool):
-    from rearrange_drake.lfd.relevance import generate_path
+    """Ours (select=True, workspace-aware) or classic TPGMM (select=False) on one dataset."""
+    from rearrange_drake.lfd.relevance import LfdConfig, generate_path
     times = np.linspace(demos[0].t[0], demos[0].t[-1], len(demos[0].t))
-    return generate_path(demos, frames, times, select=select).path
+    config = _config() if select else LfdConfig()
+    return generate_path(demos, frames, times, config, select=select).path
+
+
+def _planned_path(datasets, frames):
+    """Ours as the planner runs it: the picked dataset, then its fallback."""
+    from rearrange_drake.lfd.relevance import generate_path_from
+    return generate_path_from(datasets, frames, _config())[0].path
+
+
+def _other(key):
+    return (key[0], "long" if key[1] == "short" else "short")
 
 
 def _frames(start, goal, rng):
@@ -75,9 +97,11 @@ def run(args) -> dict:
         frames = _frames(start, goal, rng)
         d = float(np.linalg.norm(goal - start))
         key = (movement_direction(start, goal), "short" if d < SHORT_BELOW else "long")
-        for method, demos, select in (("ours", sets[key], True), ("tpgmm", sets[key], False),
-                                      ("ours_mixed", sets[("mixed", "long")], True)):
-            ok = feasible(_path(demos, frames, select), start, goal, args.tol)
+        paths = {"ours": _planned_path([sets[key], sets[_other(key)]], frames),
+                 "tpgmm": _path(sets[key], frames, False),
+                 "ours_mixed": _path(sets[("mixed", "long")], frames, True)}
+        for method, path in paths.items():
+            ok = feasible(path, start, goal, args.tol)
             hits[method].append(ok)
             cases.append({"experiment": "random", "pair": k, "method": method,
                           "dataset": "/".join(key) if method != "ours_mixed" else "mixed/long",
@@ -101,6 +125,12 @@ def run(args) -> dict:
                 by_distance.setdefault((px, length), []).append(ok)
                 cases.append({"experiment": "distance", "distance_px": px, "pair": k,
                               "dataset": f"{direction}/{length}", "feasible": ok})
+            pick = (direction, "short" if d < SHORT_BELOW else "long")
+            ok = feasible(_planned_path([sets[pick], sets[_other(pick)]], frames), start, goal,
+                          args.tol)
+            by_distance.setdefault((px, "planned"), []).append(ok)
+            cases.append({"experiment": "distance", "distance_px": px, "pair": k,
+                          "dataset": "planned", "feasible": ok})
 
     timing = {}
     demos = sets[("left_to_right", "long")]
@@ -115,13 +145,11 @@ def run(args) -> dict:
         timing[method] = statistics.median(samples)
 
     metrics = {f"{m}_feasible_share": float(np.mean(v)) for m, v in hits.items()}
-    chosen = []
     for px in DISTANCES_PX:
-        for length in ("short", "long"):
+        for length in ("short", "long", "planned"):
             metrics[f"ours_{length}_feasible_share_{px}px"] = float(np.mean(by_distance[(px, length)]))
-        pick = "short" if px / PIXELS_PER_UNIT < SHORT_BELOW else "long"
-        chosen.append(metrics[f"ours_{pick}_feasible_share_{px}px"])
-    metrics["ours_min_feasible_share_by_distance"] = float(min(chosen))
+    metrics["ours_min_feasible_share_by_distance"] = float(min(
+        metrics[f"ours_planned_feasible_share_{px}px"] for px in DISTANCES_PX))
     metrics["fit_reproduce_ms_median"] = timing["ours"]
     metrics["tpgmm_fit_reproduce_ms_median"] = timing["tpgmm"]
     metrics["ours_to_tpgmm_time_ratio"] = timing["ours"] / timing["tpgmm"]
@@ -137,8 +165,8 @@ def run(args) -> dict:
 def report(res: dict) -> str:
     m = res["metrics"]
     rows = ["distance (px)   " + "  ".join(f"{px:>5d}" for px in DISTANCES_PX)]
-    for length in ("short", "long"):
-        rows.append(f"ours {length:5s}      " + "  ".join(
+    for length in ("short", "long", "planned"):
+        rows.append(f"ours {length:7s}    " + "  ".join(
             f"{m[f'ours_{length}_feasible_share_{px}px']:5.2f}" for px in DISTANCES_PX))
     rows.append("paper: right short 98 98 98 95 93 %, right long 0 0 12 75 96 %; "
                 "Fig. 9 ours 96 % vs TPGMM 47 %; Fig. 10 oriented 96 % vs mixed 68 %")

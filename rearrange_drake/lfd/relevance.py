@@ -14,8 +14,13 @@
    irrelevant and dropped, the largest first, never more than `max_drop_fraction` of them and
    never below `min_keep` demonstrations.
 4. Refit on the kept demonstrations and reproduce.
+5. With a workspace (a box the path must stay in): if the reproduction leaves it, the kept
+   demonstrations whose own transfer to the new frames leaves it are irrelevant too (a task
+   constraint the demonstrator never met), never below `min_keep`; refit once more.
 
-What gets pruned are demonstrations (their frame sets), not frames.
+What gets pruned are demonstrations (their frame sets), not frames. `generate_path_from`
+tries datasets in turn (e.g. the oriented long set, then the short one) until the path fits
+the workspace.
 """
 
 import dataclasses as dc
@@ -39,6 +44,9 @@ class LfdConfig:
     max_drop_fraction: float = 0.5
     min_keep: int = 3
     redundancy_tol: float = 1e-6  # demonstrations this close (RMS, in data units) repeat
+    workspace: tuple | None = None  # ((lo_1, lo_2, ...), (hi_1, hi_2, ...)) on the spatial dims
+    end_tolerance: float | None = None  # with a workspace: a usable path also starts and ends
+    # this close to its first and last frame's origin
 
 
 def kl_gaussian(mean_f, cov_f, mean_g, cov_g):
@@ -63,6 +71,8 @@ class Selection:
     redundant: list[int]
     costs: list[float]  # raw KL sums (nan where redundant)
     normalised: list[float]
+    outside: list[int] = dc.field(default_factory=list)  # dropped: their transfer leaves the
+    # workspace
 
 
 def _subsample(demo, fit_points: int):
@@ -171,4 +181,55 @@ def generate_path(demos, new_frames, times, config: LfdConfig | None = None,
         if len(selection.kept) < len(demos):
             model = fit_tpgmm([demos[m] for m in selection.kept], config)
     path, covs = model.reproduce(new_frames, times)
+    if select and config.workspace is not None and not usable(path, new_frames, config):
+        kept = selection.kept if selection else list(range(len(demos)))
+        fits = [m for m in kept if inside(transfer(demos[m], new_frames), config.workspace)]
+        if config.min_keep <= len(fits) < len(kept):
+            refit = fit_tpgmm([demos[m] for m in fits], config)
+            path2, covs2 = refit.reproduce(new_frames, times)
+            if usable(path2, new_frames, config):
+                path, covs = path2, covs2
+                if selection is not None:
+                    selection = dc.replace(selection, kept=fits,
+                                           outside=sorted(set(kept) - set(fits)))
     return LfdResult(path, covs, selection)
+
+
+def usable(path: np.ndarray, new_frames, config: LfdConfig) -> bool:
+    """Inside config.workspace and, with config.end_tolerance, ending where the frames are."""
+    if config.workspace is not None and not inside(path, config.workspace):
+        return False
+    if config.end_tolerance is None:
+        return True
+    ends = [(path[0], new_frames[0]), (path[-1], new_frames[-1])]
+    return all(np.linalg.norm(p - f.b[1:]) <= config.end_tolerance for p, f in ends)
+
+
+def inside(path: np.ndarray, workspace) -> bool:
+    """Whether every point of a path (T, d) is finite and inside the workspace box."""
+    lo, hi = (np.asarray(v, float) for v in workspace)
+    return bool(np.all(np.isfinite(path)) and np.all(path >= lo) and np.all(path <= hi))
+
+
+def transfer(demo, new_frames) -> np.ndarray:
+    """A demonstration carried to new frames: seen from its own first frame at the start and
+    its last frame at the end (the two TPGMM frames), blended over time; spatial (T, d)."""
+    s = np.linspace(0.0, 1.0, len(demo.t))[:, None]
+    first, last = (new.A @ old.to_local(demo.data).T + new.b[:, None]
+                   for old, new in ((demo.frames[0], new_frames[0]),
+                                    (demo.frames[-1], new_frames[-1])))
+    return ((1 - s) * first.T + s * last.T)[:, 1:]
+
+
+def generate_path_from(datasets, new_frames, config: LfdConfig) -> tuple[LfdResult, int]:
+    """generate_path on each dataset in turn until a path is usable (inside the workspace,
+    ends at the frames; the first one's path when none is); the result and the index of the
+    dataset used. Each dataset is reproduced over its own time span, at its own sample count."""
+    first = None
+    for k, demos in enumerate(datasets):  # bounded by the datasets
+        times = np.linspace(demos[0].t[0], demos[0].t[-1], len(demos[0].t))
+        result = generate_path(demos, new_frames, times, config)
+        if usable(result.path, new_frames, config):
+            return result, k
+        first = first or (result, k)
+    return first
