@@ -88,10 +88,17 @@ def new_model(config: LfdConfig) -> TPGMM:
                  max_iter=config.max_iter, tol=config.tol)
 
 
-def fit_tpgmm(demos, config: LfdConfig) -> TPGMM:
+def fit_tpgmm(demos, config: LfdConfig, start_from: TPGMM | None = None) -> TPGMM:
+    """start_from: a model fitted on a superset of these demonstrations (a refit after some
+    were dropped starts from it: fewer EM iterations to the same kind of optimum)."""
     model = new_model(config)
-    model.fit([_subsample(d, config.fit_points) for d in demos])
+    if start_from is not None:  # it starts near an optimum: a third of the iterations
+        model.max_iter = max(model.min_iter, config.max_iter // WARM_ITERATION_SHARE)
+    model.fit([_subsample(d, config.fit_points) for d in demos], start_from)
     return model
+
+
+WARM_ITERATION_SHARE = 3
 
 
 def _redundant_indices(demos, tol: float) -> set[int]:
@@ -101,18 +108,20 @@ def _redundant_indices(demos, tol: float) -> set[int]:
             b = demos[j]
             if j in redundant or a.x.shape != b.x.shape:
                 continue
-            same_path = math.sqrt(np.mean((a.x - b.x) ** 2)) < tol
-            same_frames = all(np.allclose(fa.A, fb.A, atol=tol) and np.allclose(fa.b, fb.b, atol=tol)
-                              for fa, fb in zip(a.frames, b.frames))
-            if same_path and same_frames:
+            if math.sqrt(np.mean((a.x - b.x) ** 2)) >= tol:
+                continue  # the cheap test first: frames are compared only for equal paths
+            if all(np.allclose(fa.A, fb.A, atol=tol) and np.allclose(fa.b, fb.b, atol=tol)
+                   for fa, fb in zip(a.frames, b.frames)):
                 redundant.add(i)
     return redundant
 
 
-def demo_state_gaussians(model: TPGMM, demo, reg: float):
+def demo_state_gaussians(model: TPGMM, demo, reg: float, gamma=None):
     """Per state, the responsibility-weighted Gaussian of a demonstration's points in each of
-    its frames: means (P, K, D), covariances (P, K, D, D)."""
-    gamma = model.responsibilities(demo)  # (T, K)
+    its frames: means (P, K, D), covariances (P, K, D, D). gamma: its responsibilities (T, K)
+    when already known."""
+    if gamma is None:
+        gamma = model.responsibilities(demo)
     weight = gamma.sum(axis=0) + 1e-12
     means, covs = [], []
     for frame in demo.frames:
@@ -133,12 +142,13 @@ def select_relevant(model: TPGMM, demos, new_frames, config: LfdConfig) -> Selec
     trial_means = np.stack([f.to_local(trial.means)[:, sp] for f in new_frames])
     trial_covs = np.stack([(f.A.T @ trial.covs @ f.A)[:, sp, sp] for f in new_frames])
     redundant = _redundant_indices(demos, config.redundancy_tol)
+    gammas = model.responsibilities_of(demos)
     costs = []
     for m, demo in enumerate(demos):
         if m in redundant:
             costs.append(math.nan)
             continue
-        means, covs = demo_state_gaussians(model, demo, config.reg_init)
+        means, covs = demo_state_gaussians(model, demo, config.reg_init, gammas[m])
         try:
             costs.append(float(kl_gaussian(trial_means, trial_covs, means[:, :, sp],
                                            covs[:, :, sp, sp]).sum()))
@@ -179,13 +189,13 @@ def generate_path(demos, new_frames, times, config: LfdConfig | None = None,
         thinned = [_subsample(d, config.fit_points) for d in demos]
         selection = select_relevant(model, thinned, new_frames, config)
         if len(selection.kept) < len(demos):
-            model = fit_tpgmm([demos[m] for m in selection.kept], config)
+            model = fit_tpgmm([demos[m] for m in selection.kept], config, start_from=model)
     path, covs = model.reproduce(new_frames, times)
     if select and config.workspace is not None and not usable(path, new_frames, config):
         kept = selection.kept if selection else list(range(len(demos)))
         fits = [m for m in kept if inside(transfer(demos[m], new_frames), config.workspace)]
         if config.min_keep <= len(fits) < len(kept):
-            refit = fit_tpgmm([demos[m] for m in fits], config)
+            refit = fit_tpgmm([demos[m] for m in fits], config, start_from=model)
             path2, covs2 = refit.reproduce(new_frames, times)
             if usable(path2, new_frames, config):
                 path, covs = path2, covs2

@@ -139,17 +139,24 @@ class TPGMM:
             per_frame.append(np.concatenate([d.frames[p].to_local(d.data) for d in demos]))
         return np.stack(per_frame)
 
-    def fit(self, demos) -> FitResult:
+    def fit(self, demos, start_from: "TPGMM | None" = None) -> FitResult:
+        """EM on the demonstrations; start_from: a model of the same shape (e.g. fitted on a
+        superset of them) whose parameters start EM instead of the time-bin/k-means ones."""
         if not demos:
             raise ValueError("no demonstrations to fit")
         if len({len(d.frames) for d in demos}) != 1:
             raise ValueError("every demonstration needs the same number of frames")
-        return self.fit_data(self.project(demos))
+        return self.fit_data(self.project(demos), start_from)
 
-    def fit_data(self, z: np.ndarray) -> FitResult:
+    def fit_data(self, z: np.ndarray, start_from: "TPGMM | None" = None) -> FitResult:
         n_frames, n, dim = z.shape
         k = min(self.n_states, n)
-        self._initialise(z, k)
+        if start_from is not None and start_from.means is not None and \
+                start_from.means.shape == (n_frames, k, dim):
+            self.priors = start_from.priors.copy()
+            self.means, self.covs = start_from.means.copy(), start_from.covs.copy()
+        else:
+            self._initialise(z, k)
         history: list[float] = []
         converged = False
         outer = (z[:, :, :, None] * z[:, :, None, :]).reshape(n_frames, n, dim * dim)
@@ -212,6 +219,11 @@ class TPGMM:
     def responsibilities(self, demo) -> np.ndarray:
         """gamma (T, K): how much each state explains each point of one demonstration."""
         return np.exp(self._e_step(self.project([demo]))[0])
+
+    def responsibilities_of(self, demos) -> list[np.ndarray]:
+        """responsibilities of each demonstration, from one E-step over all of them."""
+        gamma = np.exp(self._e_step(self.project(demos))[0])
+        return np.split(gamma, np.cumsum([len(d.t) for d in demos])[:-1])
 
     def log_likelihood(self, demos) -> float:
         z = self.project(demos)
