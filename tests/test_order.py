@@ -120,3 +120,16 @@ def test_interleave_alternates_arms_working_apart_and_keeps_dependencies():
     assert idx.index((1, (0.3, -0.25))) < idx.index((4, (0.3, 0.05)))
     # One arm: unchanged.
     assert interleave_arms(near, size) == near
+
+
+def test_deferred_objects_move_last_where_the_order_allows():
+    from rearrange_drake.planning.order import interleave_arms
+    from rearrange_drake.scene import Move
+    size = lambda label: (0.10, 0.02)
+    m = lambda k, pick, place: Move(k, "fork", "ur3", (*pick, 0.0), (*place, 0.0), False)
+    moves = [m(0, (-0.3, 0.0), (-0.3, 0.2)), m(1, (0.0, 0.0), (0.0, 0.2)),
+             m(2, (0.3, 0.0), (0.3, 0.2))]
+    assert [x.object_index for x in interleave_arms(moves, size, defer={0})] == [1, 2, 0]
+    # Object 1 goes where object 0 stands: 0 must leave first, deferred or not.
+    moves[1] = m(1, (0.0, 0.0), (-0.3, 0.0))
+    assert [x.object_index for x in interleave_arms(moves, size, defer={0})] == [2, 0, 1]

@@ -151,11 +151,12 @@ def regions_overlap(a: tuple, b: tuple) -> bool:
     return a[0] <= b[2] and b[0] <= a[2] and a[1] <= b[3] and b[1] <= a[3]
 
 
-def interleave_arms(moves, size_of) -> list:
+def interleave_arms(moves, size_of, defer=frozenset()) -> list:
     """The moves reordered so that consecutive ones belong to different arms working apart
-    (they can then run at the same time), wherever the order allows: a move stays after every
-    earlier move it depends on (the same object, or footprints at either end that meet).
-    Greedy and bounded: each step commits one move; with one arm the order is unchanged."""
+    (they can then run at the same time), and the moves of objects in `defer` (object indices:
+    riskier moves, e.g. turned where they stand first) come as late as possible, wherever the
+    order allows: a move stays after every earlier move it depends on (the same object, or
+    footprints at either end that meet). Greedy and bounded: each step commits one move."""
     moves = list(moves)
     ends = [[_corners(size_of(m.label), p) for p in (m.pick, m.place)] for m in moves]
 
@@ -169,6 +170,7 @@ def interleave_arms(moves, size_of) -> list:
     remaining, out = list(range(len(moves))), []
     while remaining:  # one move committed per step
         ready = [k for k in remaining if not any(i in remaining for i in after[k])]
+        ready.sort(key=lambda k: moves[k].object_index in defer)  # stable: order kept
         last = out[-1] if out else None
         apart = [k for k in ready if last is not None and moves[k].arm != moves[last].arm
                  and not regions_overlap(regions[k], regions[last])]

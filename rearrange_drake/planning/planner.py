@@ -123,6 +123,7 @@ def make_plan(observation, goal, reach: Reach, tol: Tolerance = Tolerance()) -> 
         movable.append(item)
     fixed = [dc.replace(i, goal=i.start) for i in items if i not in movable]
     by_name = {i.name: i for i in items}
+    split = frozenset(int(name) for name in turned)  # moved in two legs: last where possible
     order = plan_order(movable + fixed, half, tol.position, tol.yaw, reach.point_reachable)
     moves = []
     for m in order.moves:
@@ -137,7 +138,8 @@ def make_plan(observation, goal, reach: Reach, tol: Tolerance = Tolerance()) -> 
                 unmovable.append((int(m.name), label, "no arm can carry it to its buffer spot"))
                 break
             moves.append(Move(int(m.name), label, _nearest(arms, reach, frm), frm, to, buffer))
-    moves = interleave_arms(moves, lambda label: catalogue[label].footprint())
+    moves = interleave_arms(moves, lambda label: catalogue[label].footprint(),
+                            defer=split)
     unmovable += [(int(n), labels[n], why) for n, why in order.unmovable.items()]
     # A slot no observed object fills: something was not seen (occluded, knocked out of view).
     filled = {j for j in goal.assignment if j >= 0}
