@@ -13,6 +13,7 @@ generator. A user adds recorded demonstrations with `rearrange-drake demos add`.
 """
 
 import dataclasses as dc
+import functools
 import math
 from pathlib import Path
 
@@ -92,6 +93,13 @@ def load_dataset(name: str, root=None) -> list[Demonstration]:
         raise DatasetError(f"{folder}: demonstrations must have the same number of points "
                            f"(TPGMM fits one model over aligned time steps)")
     return demos
+
+
+@functools.cache
+def shipped_dataset(name: str) -> tuple[Demonstration, ...]:
+    """load_dataset of the package's own folder, read once per process: execution and the
+    planner ask for the same few datasets for every move (reading one costs ~20 ms)."""
+    return tuple(load_dataset(name))
 
 
 def add_demonstrations(csv_files, dataset: str, root=None) -> list[Path]:

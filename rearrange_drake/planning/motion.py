@@ -13,7 +13,7 @@ import numpy as np
 from pydrake.math import RigidTransform
 from pydrake.trajectories import PiecewisePolynomial, PiecewisePose
 
-from rearrange_drake.lfd.datasets import choose_dataset, load_dataset
+from rearrange_drake.lfd.datasets import choose_dataset, shipped_dataset
 from rearrange_drake.lfd.relevance import LfdConfig, generate_path_from
 from rearrange_drake.lfd.tpgmm import TaskFrame
 from rearrange_drake.models import TABLE_HEIGHT, TABLE_SIZE, load_catalogue
@@ -152,7 +152,8 @@ def lfd_path(start_xy, goal_xy, n: int = PATH_POINTS) -> np.ndarray:
     frames = [TaskFrame.planar(start_xy, heading), TaskFrame.planar(goal_xy, heading)]
     half = np.array(TABLE_SIZE) / 2 - PATH_EDGE_MARGIN
     config = LfdConfig(workspace=(-half, half), end_tolerance=PATH_END_TOLERANCE)
-    path = generate_path_from([load_dataset(name), load_dataset(other)], frames, config)[0].path
+    datasets = [list(shipped_dataset(name)), list(shipped_dataset(other))]
+    path = generate_path_from(datasets, frames, config)[0].path
     s = np.linspace(0.0, 1.0, len(path))[:, None]
     path = path + (1 - s) * (start_xy - path[0]) + s * (goal_xy - path[-1])
     keep = np.linspace(0, len(path) - 1, n).round().astype(int)
