@@ -117,11 +117,16 @@ def _together(records) -> float:
 MOVE_MATCH = 0.03  # m: a move picked an object up from within this of it, or put it there
 
 
+def _matches(pose, xy) -> bool:
+    """Whether a move's pick or place pose (empty: unknown) lies within MOVE_MATCH of xy."""
+    return bool(pose) and math.hypot(pose[0] - xy[0], pose[1] - xy[1]) <= MOVE_MATCH
+
+
 def _is_move_of(record, obj: dict) -> bool:
     """Whether a move record carried this object: it picked it up where the object stood at
     the start, or put it down where the object ended."""
-    near = lambda a, b: bool(a) and math.hypot(a[0] - b[0], a[1] - b[1]) <= MOVE_MATCH
-    return near(record.pick, obj["initial"]["xyz"]) or near(record.place, obj["final"]["xyz"])
+    return _matches(record.pick, obj["initial"]["xyz"]) or \
+        _matches(record.place, obj["final"]["xyz"])
 
 
 def collisions(touches, records, objects) -> list[dict]:
@@ -153,10 +158,9 @@ def collisions(touches, records, objects) -> list[dict]:
 
 
 def _explained(episode: dict, arm: str, label: str, records) -> bool:
-    t, (x, y) = episode["t_first"], episode["xy"]
-    near = lambda p: bool(p) and math.hypot(p[0] - x, p[1] - y) <= MOVE_MATCH
+    t, xy = episode["t_first"], episode["xy"]
     return any(r.arm == arm and r.label == label and r.t_start <= t <= r.t_end + CONTACT_GRACE
-               and (near(r.pick) or near(r.place)) for r in records)
+               and (_matches(r.pick, xy) or _matches(r.place, xy)) for r in records)
 
 
 EPISODE_GAP = 0.2  # s: samples of one pair further apart than this are separate contacts

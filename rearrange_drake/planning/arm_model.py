@@ -162,14 +162,18 @@ def solve_ik(arm: ArmModel, X_WG: RigidTransform, q_seed, position_tol: float = 
 IK_RESTARTS = 8  # extra seeds tried (deterministically) when the given ones fail
 
 
-def solve_ik_seeds(arm: ArmModel, X_WG: RigidTransform, q_seed) -> np.ndarray | None:
-    """solve_ik from the seed, then from home, then from IK_RESTARTS reproducible seeds
-    inside the joint limits (SNOPT is local: a far seed can fail where the pose is fine)."""
+def _ik_seeds(arm: ArmModel, q_seed) -> list[np.ndarray]:
+    """The seed, home, then IK_RESTARTS reproducible seeds inside the joint limits (SNOPT is
+    local: a far seed can fail where the pose is fine)."""
     rng = np.random.default_rng(0)
-    seeds = [np.asarray(q_seed, float), arm.home]
-    seeds += [rng.uniform(arm.lower + JOINT_MARGIN, arm.upper - JOINT_MARGIN)
-              for _ in range(IK_RESTARTS)]
-    for seed in seeds:  # bounded
+    return [np.asarray(q_seed, float), arm.home] + [
+        rng.uniform(arm.lower + JOINT_MARGIN, arm.upper - JOINT_MARGIN)
+        for _ in range(IK_RESTARTS)]
+
+
+def solve_ik_seeds(arm: ArmModel, X_WG: RigidTransform, q_seed) -> np.ndarray | None:
+    """solve_ik from each of _ik_seeds in turn; the first solution."""
+    for seed in _ik_seeds(arm, q_seed):  # bounded
         q = solve_ik(arm, X_WG, seed)
         if q is not None:
             return q
@@ -184,10 +188,7 @@ def solve_top_down(arm: ArmModel, xyz, closing_yaw: float, q_seed) -> np.ndarray
     reproducible restarts inside the joint limits is tried.
     """
     q_seed = np.asarray(q_seed, float)
-    rng = np.random.default_rng(0)
-    seeds = [q_seed, arm.home] + [rng.uniform(arm.lower + JOINT_MARGIN, arm.upper - JOINT_MARGIN)
-                                  for _ in range(IK_RESTARTS)]
-    for k, seed in enumerate(seeds):
+    for seed in _ik_seeds(arm, q_seed):  # bounded
         best = None
         for yaw in (closing_yaw, closing_yaw + math.pi):
             X = RigidTransform(top_down_rotation(yaw), np.asarray(xyz, float))

@@ -178,7 +178,7 @@ def _min_jerk(tau: np.ndarray) -> np.ndarray:
     return tau ** 3 * (10 - 15 * tau + 6 * tau ** 2)
 
 
-def _carry_duration(progress, path, turn: float) -> float:
+def _carry_duration(path, turn: float) -> float:
     """Long enough that neither the fingertips' peak speed nor the jaws' peak turn rate
     exceeds its limit (a minimum-jerk profile peaks at 1.875 times its mean)."""
     length = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
@@ -223,7 +223,7 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
     # Carry: the LfD path at carry height, timed as one smooth motion (at rest at both ends),
     # the jaws turning with the distance covered, the way plan_jaws checked.
     progress = _arc_fraction(path)
-    phases = _carry_phases(progress, _carry_duration(progress, path, abs(turn)))
+    phases = _carry_phases(progress, _carry_duration(path, abs(turn)))
     t_carry = times[-1]
     for xy, u, tau in zip(path[1:], progress[1:], phases[1:]):
         keys.append(up(xy, CARRY, top_down_rotation(a + float(u) * turn)))
