@@ -118,6 +118,23 @@ def write_png(path: Path, rgb: np.ndarray) -> None:
         raise OSError(f"could not write {path}")
 
 
+def build_simulation(scenario: Scenario, meshcat=None):
+    """The station, the rearrangement wired around it and an arm contact log, in one diagram:
+    (station, rearrangement, contact log, Simulator), the arms' differential IK initialised."""
+    from rearrange_drake.rearrangement import add_rearrangement
+    station = make_station(scenario, meshcat=meshcat)
+    builder = DiagramBuilder()
+    builder.AddSystem(station.diagram)
+    rearrangement = add_rearrangement(builder, station)
+    contacts = builder.AddSystem(make_contact_log(station))
+    contacts.set_name("arm_contact_log")
+    for port in ("contact_results", "query_object", "body_poses"):
+        builder.Connect(station.diagram.GetOutputPort(port), contacts.GetInputPort(port))
+    simulator = Simulator(builder.Build())
+    rearrangement.initialize(simulator.get_mutable_context())
+    return station, rearrangement, contacts, simulator
+
+
 def run_scenario(scenario: Scenario, out_dir, progress: Progress | None = None) -> RunReport:
     """Simulates a validated scenario and writes report.json, initial.png and replay.html.
 
@@ -131,20 +148,9 @@ def run_scenario(scenario: Scenario, out_dir, progress: Progress | None = None) 
 
     progress.stage("build station")
     t = time.perf_counter()
-    from rearrange_drake.rearrangement import add_rearrangement
     meshcat = Meshcat() if scenario.outputs.replay else None
-    station = make_station(scenario, meshcat=meshcat)
-    builder = DiagramBuilder()
-    builder.AddSystem(station.diagram)
-    rearrangement = add_rearrangement(builder, station)
-    contacts = builder.AddSystem(make_contact_log(station))
-    contacts.set_name("arm_contact_log")
-    for port in ("contact_results", "query_object", "body_poses"):
-        builder.Connect(station.diagram.GetOutputPort(port), contacts.GetInputPort(port))
-    diagram = builder.Build()
-    simulator = Simulator(diagram)
+    station, rearrangement, contacts, simulator = build_simulation(scenario, meshcat)
     context = simulator.get_mutable_context()
-    rearrangement.initialize(context)
     station_context = station.diagram.GetMyContextFromRoot(context)
     plant_context = station.plant.GetMyContextFromRoot(context)
     timings["build_s"] = time.perf_counter() - t

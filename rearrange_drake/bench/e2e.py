@@ -61,20 +61,12 @@ def first_plan_has_buffer(raw: dict) -> bool:
     """Whether the table's first plan holds a buffer move: the run's own diagram, simulated
     only until that plan exists (the arms park, the camera captures, imagination and the
     planner answer), so the preview is what the run will do."""
-    from pydrake.systems.analysis import Simulator
-    from pydrake.systems.framework import DiagramBuilder
-
-    from rearrange_drake.rearrangement import add_rearrangement
+    from rearrange_drake.run import build_simulation
     from rearrange_drake.scenario import scenario_from_dict
-    from rearrange_drake.station import make_station
 
-    station = make_station(scenario_from_dict(raw, f"<bench e2e {raw['name']}>"))
-    builder = DiagramBuilder()
-    builder.AddSystem(station.diagram)
-    rearrangement = add_rearrangement(builder, station)
-    simulator = Simulator(builder.Build())
+    _, rearrangement, _, simulator = build_simulation(
+        scenario_from_dict(raw, f"<bench e2e {raw['name']}>"))
     context = simulator.get_mutable_context()
-    rearrangement.initialize(context)
     planner_context = rearrangement.planner.GetMyContextFromRoot(context)
     simulator.Initialize()
     for k in range(1, 51):  # bounded: the first plan comes within a few simulated seconds
