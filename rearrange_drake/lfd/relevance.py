@@ -192,16 +192,15 @@ def generate_path(demos, new_frames, times, config: LfdConfig | None = None,
             model = fit_tpgmm([demos[m] for m in selection.kept], config, start_from=model)
     path, covs = model.reproduce(new_frames, times)
     if select and config.workspace is not None and not usable(path, new_frames, config):
-        kept = selection.kept if selection else list(range(len(demos)))
+        kept = selection.kept  # select is set, so there is a selection
         fits = [m for m in kept if inside(transfer(demos[m], new_frames), config.workspace)]
         if config.min_keep <= len(fits) < len(kept):
             refit = fit_tpgmm([demos[m] for m in fits], config, start_from=model)
             path2, covs2 = refit.reproduce(new_frames, times)
             if usable(path2, new_frames, config):
                 path, covs = path2, covs2
-                if selection is not None:
-                    selection = dc.replace(selection, kept=fits,
-                                           outside=sorted(set(kept) - set(fits)))
+                selection = dc.replace(selection, kept=fits,
+                                       outside=sorted(set(kept) - set(fits)))
     return LfdResult(path, covs, selection)
 
 
