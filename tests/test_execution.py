@@ -175,3 +175,26 @@ def test_a_turn_too_large_for_one_grasp_is_split_by_turning_in_place_first():
     assert other is None or abs(math.remainder(other - yaw, 2 * math.pi)) > 0.1
     # Nothing helps when even half the turn is too much.
     assert regrasp_yaw(_TurnLimitedReach(0.3), "fork", start, goal, []) is None
+
+
+def test_a_transit_stays_high_where_the_arm_changes_its_branch():
+    # TIAGo going from above a placed apple to above the next pick: the two IK solutions lie on
+    # different branches. Interpolated directly in joints the fingertips swept 7 cm down,
+    # through an orange; risen first (IK chains on each branch), the branch change happens
+    # high up and the fingertips never go below where they start or end.
+    from rearrange_drake.planning.arm_model import solve_top_down
+    from rearrange_drake.planning.motion import TRANSIT_HEIGHT, transit_waypoints
+    from rearrange_drake.systems.lfd_source import _transit
+    robot = RobotSpec(kind="tiago", name="tiago", base_xyz=[0.0, 0.62, 0.0], base_yaw_deg=-90)
+    tiago = make_arm_model("tiago", "tiago", base_pose(robot))
+    q_from = solve_top_down(tiago, [-0.124, 0.014, 0.85], 0.3, tiago.home)
+    q_to = solve_top_down(tiago, [-0.11, 0.13, 0.884], 1.2, tiago.home)
+    assert np.max(np.abs(q_to - q_from)) > 2.0  # a branch change
+    waypoints = transit_waypoints(tiago, q_from, q_to, TABLE_HEIGHT + TRANSIT_HEIGHT)
+    np.testing.assert_allclose(waypoints[0], q_from)
+    np.testing.assert_allclose(waypoints[-1], q_to)
+    traj, end = _transit(waypoints, 0.0, tiago.plant.GetVelocityUpperLimits())
+    heights = [tiago.grasp_pose(traj.value(t).ravel()).translation()[2]
+               for t in np.linspace(0.0, end, 50)]
+    assert min(heights) > 0.85 - 0.005
+    assert max(heights) > 0.85 + 0.08

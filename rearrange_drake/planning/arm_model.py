@@ -173,11 +173,19 @@ def _ik_seeds(arm: ArmModel, q_seed) -> list[np.ndarray]:
 
 def solve_ik_seeds(arm: ArmModel, X_WG: RigidTransform, q_seed) -> np.ndarray | None:
     """solve_ik from each of _ik_seeds in turn; the first solution."""
+    return next(ik_branches(arm, X_WG, q_seed), None)
+
+
+def ik_branches(arm: ArmModel, X_WG: RigidTransform, q_seed, apart: float = 1.0):
+    """IK solutions from each of _ik_seeds in turn, skipping any within `apart` rad (every
+    joint) of one already given: the seed's own branch first, then others (at most
+    len(_ik_seeds) solves)."""
+    found = []
     for seed in _ik_seeds(arm, q_seed):  # bounded
         q = solve_ik(arm, X_WG, seed)
-        if q is not None:
-            return q
-    return None
+        if q is not None and all(np.max(np.abs(q - f)) > apart for f in found):
+            found.append(q)
+            yield q
 
 
 def solve_top_down(arm: ArmModel, xyz, closing_yaw: float, q_seed) -> np.ndarray | None:

@@ -7,6 +7,7 @@ jaw orientations at the pick (the jaws are symmetric) the one IK finds for both 
 """
 
 import dataclasses as dc
+import itertools
 import math
 
 import numpy as np
@@ -17,12 +18,14 @@ from rearrange_drake.lfd.datasets import choose_dataset, shipped_dataset
 from rearrange_drake.lfd.relevance import LfdConfig, generate_path_from
 from rearrange_drake.lfd.tpgmm import TaskFrame
 from rearrange_drake.models import TABLE_HEIGHT, TABLE_SIZE, load_catalogue
-from rearrange_drake.planning.arm_model import solve_ik, solve_ik_seeds, top_down_rotation
+from rearrange_drake.planning.arm_model import ik_branches, solve_ik, top_down_rotation
 from rearrange_drake.planning.grasp import fingertip_height, grasp_point_xy
 
 APPROACH = 0.10  # m above the grasp, on the way down and up
 CARRY = 0.12  # m above the grasp height while carrying: a long object tilting in the jaws
 # (a knife held by its handle) must clear its neighbours with its tip
+TURN_LIFT = 0.03  # m: an object turned where it stands is lifted only this much (its turned
+# footprint is checked clear; a folded arm near its base may not reach CARRY there)
 PLACE_CLEARANCE = 0.002  # released this much above where it was picked from the table
 SPEED = 0.12  # m/s of the fingertips
 TURN_RATE = 1.0  # rad/s
@@ -35,6 +38,7 @@ OPEN = 0.085
 CLOSED = 0.0
 JAW_MARGIN = 0.03  # m: around an object the jaws open only its grasp width plus this, so the
 # fingers do not come down on a neighbour a tidy layout placed a few centimetres away
+TRANSIT_HEIGHT = 0.25  # m above the table: free-space transits pass this high
 MIN_LFD_DISTANCE = 0.03  # m: shorter moves go straight
 PATH_POINTS = 25  # LfD path samples kept for the schedule
 PATH_EDGE_MARGIN = 0.02  # m: a carried path stays this far inside the table's edge
@@ -75,6 +79,7 @@ class JawPlan:
     q_above: np.ndarray  # joints above the pick on the branch the whole move stays on
 
 
+MAX_BRANCHES = 3  # IK branches above the pick tried per jaw direction (the seed's first)
 MAX_JOINT_STEP = 1.0  # rad between checked poses at most CHECK_STEP apart: more is a branch change
 CHECK_STEP = 0.03  # m (and CHECK_TURN rad) between the poses checked along a move
 CHECK_TURN = 0.3
@@ -88,8 +93,10 @@ def plan_jaws(pick_yaw: float, place_yaw: float, arm, pick_xyz, place_xyz, path_
     The jaws are symmetric (two closing directions at the pick) and the object's yaw change can
     be made turning either way round (turn or turn - 2 pi sign(turn)). For each of the four, IK
     is solved along the move (down to the grasp, up to carry height, along the carry, down to
-    the place) at poses CHECK_STEP apart, each seeded from the one before; the first option
-    with no joint jump over MAX_JOINT_STEP wins. Differential IK then tracks on that branch (a
+    the place) at poses CHECK_STEP apart, each seeded from the one before, from up to
+    MAX_BRANCHES IK solutions above the pick (the seed's branch first: a turn one elbow or
+    wrist configuration cannot make, another often can); the first option with no joint jump
+    over MAX_JOINT_STEP wins. Differential IK then tracks on that branch (a
     wrist with +-120 degrees of roll cannot always turn the short way).
     """
     short = math.remainder(place_yaw - pick_yaw, 2 * math.pi)
@@ -99,20 +106,20 @@ def plan_jaws(pick_yaw: float, place_yaw: float, arm, pick_xyz, place_xyz, path_
     z = pick_xyz[2]
     for flip in (0.0, math.pi):
         a = pick_yaw + math.pi / 2 + flip
-        q_above = solve_ik_seeds(arm, _top_down(pick_xyz, z + approach, a), q_seed)
-        if q_above is None:
-            continue
-        for turn in turns:
-            poses = _vertical(pick_xyz, z + approach, z, a)
-            poses += _vertical(pick_xyz, z, z + carry, a)
-            length = float(np.sum(np.linalg.norm(np.diff(path_xy, axis=0), axis=1)))
-            n = max(2, math.ceil(max(length / CHECK_STEP, abs(turn) / CHECK_TURN)))
-            for u in np.linspace(0.0, 1.0, n + 1)[1:]:
-                xy = [np.interp(u, progress, path_xy[:, k]) for k in range(2)]
-                poses.append(_top_down(xy, z + carry, a + u * turn))
-            poses += _vertical(place_xyz, z + carry, z, a + turn)
-            if _follows(arm, poses, q_above):
-                return JawPlan(a, turn, q_above)
+        branches = ik_branches(arm, _top_down(pick_xyz, z + approach, a), q_seed, MAX_JOINT_STEP)
+        # Lazily: a later branch is solved only when the ones before fail (product would not).
+        for q_above in itertools.islice(branches, MAX_BRANCHES):
+            for turn in turns:
+                poses = _vertical(pick_xyz, z + approach, z, a)
+                poses += _vertical(pick_xyz, z, z + carry, a)
+                length = float(np.sum(np.linalg.norm(np.diff(path_xy, axis=0), axis=1)))
+                n = max(2, math.ceil(max(length / CHECK_STEP, abs(turn) / CHECK_TURN)))
+                for u in np.linspace(0.0, 1.0, n + 1)[1:]:
+                    xy = [np.interp(u, progress, path_xy[:, k]) for k in range(2)]
+                    poses.append(_top_down(xy, z + carry, a + u * turn))
+                poses += _vertical(place_xyz, z + carry, z, a + turn)
+                if _follows(arm, poses, q_above):
+                    return JawPlan(a, turn, q_above)
     return None
 
 
@@ -126,6 +133,36 @@ def _vertical(xy, z0: float, z1: float, yaw: float) -> list:
     return [_top_down(xy, z, yaw) for z in np.linspace(z0, z1, n + 1)[1:]]
 
 
+def transit_waypoints(arm, q_now, q_target, z: float) -> list:
+    """Joint waypoints of a free-space transit at height z: q_now, straight up to z, the target
+    raised to z, q_target. Each rise is an IK chain from its own end (CHECK_STEP apart, no joint
+    jump), so the arm stays on its branch while it is low; any change of branch happens up
+    there, clear of what stands on the table. A rise the arm cannot finish stops as high as
+    the chain got."""
+    waypoints = [np.asarray(q_now, float)]
+    for q in (_risen(arm, q_now, z), _risen(arm, q_target, z), np.asarray(q_target, float)):
+        if np.max(np.abs(q - waypoints[-1])) > 1e-6:
+            waypoints.append(q)
+    return waypoints
+
+
+def _risen(arm, q, z: float) -> np.ndarray:
+    """Joints with the grasp frame straight above where it is at q, at height z (or as high
+    as an IK chain seeded step by step from q gets without a joint jump)."""
+    here = arm.grasp_pose(q)
+    z0 = float(here.translation()[2])
+    q = np.asarray(q, float)
+    if z0 >= z:
+        return q
+    n = max(1, math.ceil((z - z0) / CHECK_STEP))
+    for h in np.linspace(z0, z, n + 1)[1:]:  # bounded by the steps
+        q_next = solve_ik(arm, RigidTransform(here.rotation(), [*here.translation()[:2], h]), q)
+        if q_next is None or np.max(np.abs(q_next - q)) > MAX_JOINT_STEP:
+            break
+        q = q_next
+    return q
+
+
 def _follows(arm, poses, q_start) -> bool:
     """Whether IK finds every pose in turn, each close (in joints) to the one before."""
     q = q_start
@@ -135,6 +172,13 @@ def _follows(arm, poses, q_start) -> bool:
             return False
         q = q_next
     return True
+
+
+def carry_height(pick_xy, place_xy) -> float:
+    """How high above its grasp height an object is carried: CARRY, or TURN_LIFT when it is
+    only turned (or nudged) where it stands."""
+    near = np.linalg.norm(np.subtract(place_xy, pick_xy)) < MIN_LFD_DISTANCE
+    return TURN_LIFT if near else CARRY
 
 
 def lfd_path(start_xy, goal_xy, n: int = PATH_POINTS) -> np.ndarray:
@@ -202,8 +246,9 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
     place_xy = grasp_point_xy(cls, move.place[:2], move.place[2])
     z = TABLE_HEIGHT + fingertip_height(cls)
     path = lfd_path(pick_xy, place_xy)
+    carry = carry_height(pick_xy, place_xy)
     jaws = plan_jaws(move.pick[2], move.place[2], arm, [*pick_xy, z], [*place_xy, z], path,
-                     q_seed, APPROACH, CARRY)
+                     q_seed, APPROACH, carry)
     if jaws is None:
         return None
     a, turn = jaws.pick_yaw, jaws.turn
@@ -216,7 +261,7 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
     t_close = times[-1]
     keys.append(keys[-1])
     times.append(t_close + GRIP_TIME)
-    lift = up(pick_xy, CARRY, r_pick)
+    lift = up(pick_xy, carry, r_pick)
     keys.append(lift)
     times.append(times[-1] + _duration(keys[-2], lift))
     t_lift = times[-1]
@@ -226,7 +271,7 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
     phases = _carry_phases(progress, _carry_duration(path, abs(turn)))
     t_carry = times[-1]
     for xy, u, tau in zip(path[1:], progress[1:], phases[1:]):
-        keys.append(up(xy, CARRY, top_down_rotation(a + float(u) * turn)))
+        keys.append(up(xy, carry, top_down_rotation(a + float(u) * turn)))
         times.append(t_carry + tau)
     place = up(place_xy, PLACE_CLEARANCE, r_place)
     near = up(place_xy, PLACE_CLEARANCE + SET_DOWN_HEIGHT, r_place)

@@ -56,7 +56,7 @@ class Reach:
         return [a for a in self.arms_for(label, pick, place) if self._carries(a, label, pick, place)]
 
     def _carries(self, arm: str, label: str, pick, place) -> bool:
-        from rearrange_drake.planning.motion import APPROACH, CARRY, lfd_path, plan_jaws
+        from rearrange_drake.planning.motion import APPROACH, carry_height, lfd_path, plan_jaws
         key = ("carry", arm, label, *(round(v, 3) for v in (*pick, *place)))
         if key not in self._cache:
             model = self.arms[arm]
@@ -65,7 +65,8 @@ class Reach:
             b = grasp_point_xy(cls, place[:2], place[2])
             z = TABLE_HEIGHT + fingertip_height(cls)
             self._cache[key] = plan_jaws(pick[2], place[2], model, [*a, z], [*b, z],
-                                         lfd_path(a, b), model.home, APPROACH, CARRY) is not None
+                                         lfd_path(a, b), model.home, APPROACH,
+                                         carry_height(a, b)) is not None
         return self._cache[key]
 
     def point_reachable(self, xy) -> bool:

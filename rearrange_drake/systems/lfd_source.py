@@ -32,7 +32,7 @@ from pydrake.trajectories import PiecewisePolynomial, PiecewisePose
 
 from rearrange_drake.models import TABLE_HEIGHT
 from rearrange_drake.planning.arm_model import solve_ik
-from rearrange_drake.planning.motion import OPEN, schedule_move
+from rearrange_drake.planning.motion import OPEN, TRANSIT_HEIGHT, schedule_move, transit_waypoints
 from rearrange_drake.planning.order import regions_overlap, work_region
 from rearrange_drake.scene import Plan, SharedValue
 from rearrange_drake.timing import StageTimer
@@ -43,7 +43,7 @@ SETTLED_SPEED = 0.02  # rad/s: joints slower than this are still, the camera may
 MAX_SETTLE = 5.0  # s waited at most for that after a park
 TRANSIT_SPEED_SHARE = 0.4  # of each joint's rated speed, in joint-space transits
 MIN_TRANSIT = 1.0  # s
-TRANSIT_HEIGHT = 0.25  # m above the table: joint-space transits pass this high
+TRANSIT_Z = TABLE_HEIGHT + TRANSIT_HEIGHT
 
 
 @dc.dataclass(frozen=True)
@@ -125,23 +125,6 @@ def _transit(waypoints, t0: float, v_max) -> tuple[PiecewisePolynomial, float]:
         times, np.column_stack(waypoints), np.zeros(len(waypoints[0])),
         np.zeros(len(waypoints[0])))
     return traj, times[-1]
-
-
-def _high_waypoints(model, q_now, target: RigidTransform, q_target) -> list:
-    """q_now -> straight up to TRANSIT_HEIGHT -> over the target at that height -> q_target:
-    a joint-space transit that stays clear of the table and of what stands on it."""
-    here = model.grasp_pose(q_now)
-    z = TABLE_HEIGHT + TRANSIT_HEIGHT
-    waypoints = [q_now]
-    for pose in (RigidTransform(here.rotation(), [*here.translation()[:2], z]),
-                 RigidTransform(target.rotation(), [*target.translation()[:2], z])):
-        if pose.translation()[2] <= max(here.translation()[2], target.translation()[2]):
-            continue  # already at least this high
-        q = solve_ik(model, pose, waypoints[-1])
-        if q is not None:
-            waypoints.append(q)
-    waypoints.append(q_target)
-    return waypoints
 
 
 def _clamp(t: float, traj) -> float:
@@ -270,7 +253,7 @@ class LfdTrajectorySource(LeafSystem):
         model = self._arms[arm]
         q_now = self._q(arm, context)
         pose, q_park = self._park_target(arm, q_now)
-        joint, joint_end = _transit(_high_waypoints(model, q_now, pose, q_park), t,
+        joint, joint_end = _transit(transit_waypoints(model, q_now, q_park, TRANSIT_Z), t,
                                     model.plant.GetVelocityUpperLimits())
         # Held in joint space until its next command: differential IK would let a redundant
         # arm drift in its null space (towards its working posture), maybe into view.
@@ -378,8 +361,8 @@ class LfdTrajectorySource(LeafSystem):
             skipped = (ex.round, move.object_index, move.label, move.arm)
             rest = tuple(m for m in ex.queue if m.object_index != move.object_index)
             return dc.replace(ex, skipped=ex.skipped + (skipped,), queue=rest)
-        above, q_above = schedule.poses[0], schedule.q_above
-        joint, joint_end = _transit(_high_waypoints(model, q_now, above, q_above), t,
+        q_above = schedule.q_above
+        joint, joint_end = _transit(transit_waypoints(model, q_now, q_above, TRANSIT_Z), t,
                                     model.plant.GetVelocityUpperLimits())
         schedule = schedule.shifted(joint_end)  # the Cartesian part starts after the transit
         command = ArmCommand(joint, joint_end, schedule.pose_trajectory(),
