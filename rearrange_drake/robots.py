@@ -25,6 +25,9 @@ class ArmKind:
     # placing objects; the planner checks real reachability with IK.
     shoulder_xyz: tuple[float, float, float]
     reach: tuple[float, float]
+    # Narrower ranges than the model's for some joints, (joint, lower, upper): IK and
+    # differential IK keep inside them.
+    working_limits: tuple[tuple[str, float, float], ...] = ()
 
 
 UR3 = ArmKind(
@@ -58,6 +61,9 @@ TIAGO = ArmKind(
     gripper_rpy=(0.0, math.pi / 2, 0.0),
     shoulder_xyz=(0.093, 0.014, 0.8875),
     reach=(0.30, 0.60),
+    # The torso stays up: lowered below about 0.1 m, the shoulder's link (arm_2) comes down
+    # onto the top of a 0.75 m table when the arm reaches across it.
+    working_limits=(("torso_lift_joint", 0.06, 0.35),),
 )
 
 ARM_KINDS = {arm.kind: arm for arm in (UR3, TIAGO)}

@@ -198,3 +198,38 @@ def test_a_transit_stays_high_where_the_arm_changes_its_branch():
                for t in np.linspace(0.0, end, 50)]
     assert min(heights) > 0.85 - 0.005
     assert max(heights) > 0.85 + 0.08
+
+
+def test_a_move_waits_at_its_checkpoints_only_for_an_arm_still_coming(ur3):
+    from rearrange_drake.systems.lfd_source import (ARRIVAL_TOLERANCE, MAX_WAIT, due_checkpoint,
+                                                    still_coming)
+    move = Move(0, "knife", "ur3", (0.06, -0.12, 2.0), (0.0, -0.2, math.pi / 2), False)
+    s = schedule_move(move, ur3, 0.0, ur3.home)
+    close, open_, end = s.width_times[1], s.width_times[2], s.end
+    assert due_checkpoint(s, close + 0.01, 0.0) == close
+    assert due_checkpoint(s, open_, 0.0) == open_ and due_checkpoint(s, end + 0.02, 0.0) == end
+    assert due_checkpoint(s, (close + open_) / 2, 0.0) is None  # between checkpoints
+    assert due_checkpoint(s, close + 0.01, MAX_WAIT) is None  # waited enough
+    # Held back by dt at the closing checkpoint, the jaws close dt later and the move ends later.
+    later = s.shifted(0.02)
+    assert later.width_times[1] == pytest.approx(close + 0.02) and later.end > end
+    target = np.array([0.1, -0.2, 0.8])
+    lagging, moving, still = target + [0, 0, 2 * ARRIVAL_TOLERANCE], np.full(6, 0.3), np.zeros(6)
+    assert still_coming(lagging, target, moving)
+    assert not still_coming(lagging, target, still)  # stopped short: held up, go on
+    assert not still_coming(target + [0, 0, ARRIVAL_TOLERANCE / 2], target, moving)  # there
+
+
+def test_tiago_keeps_its_shoulder_off_the_table():
+    from rearrange_drake.planning.arm_model import solve_top_down
+    from rearrange_drake.planning.motion import ARM_TABLE_CLEARANCE
+    robot = RobotSpec(kind="tiago", name="tiago", base_xyz=[0.0, 0.62, 0.0], base_yaw_deg=-90)
+    tiago = make_arm_model("tiago", "tiago", base_pose(robot))
+    # Reaching across the table to its near right, IK used to drop the torso to its limit and
+    # the shoulder's link lay on the table top (it held the arm up 7 mm short of a set-down).
+    q = solve_top_down(tiago, [0.286, 0.01, TABLE_HEIGHT + 0.005], 0.0, tiago.home)
+    assert q is not None and tiago.table_clearance(q) >= ARM_TABLE_CLEARANCE
+    low = q.copy()
+    low[0] = 0.0  # torso all the way down
+    assert tiago.table_clearance(low) < ARM_TABLE_CLEARANCE
+    assert tiago.lower[0] >= 0.06 and tiago.upper[0] == pytest.approx(0.35)

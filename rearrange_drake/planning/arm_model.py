@@ -16,6 +16,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import FixedOffsetFrame, Frame, ModelInstanceIndex
 from pydrake.solvers import Solve
 
+from rearrange_drake.models import TABLE_HEIGHT, TABLE_SIZE, TABLE_THICKNESS
 from rearrange_drake.robots import ARM_KINDS, ArmKind
 
 
@@ -29,25 +30,53 @@ class ArmModel:
     X_WB: RigidTransform
     home: np.ndarray
     samples_in_body: dict  # body name -> [points in the body frame] on its collision shapes
+    # Bodies that move with more than the first joint: the ones that can come down on the table
+    # (the others are the arm's mount, which may stand on it).
+    table_bodies: frozenset = frozenset()
     fk_context: object = dc.field(default=None, repr=False, compare=False)  # made on first use
+    limits: tuple = dc.field(default=None, repr=False, compare=False)  # (lower, upper), first use
 
     @property
     def lower(self) -> np.ndarray:
-        return self.plant.GetPositionLowerLimits()
+        return self._limits()[0]
 
     @property
     def upper(self) -> np.ndarray:
-        return self.plant.GetPositionUpperLimits()
+        return self._limits()[1]
 
-    def surface_samples(self, q) -> np.ndarray:
+    def _limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """The model's joint limits, narrowed by the kind's working_limits."""
+        if self.limits is not None:
+            return self.limits
+        lower = self.plant.GetPositionLowerLimits().copy()
+        upper = self.plant.GetPositionUpperLimits().copy()
+        for name, lo, hi in self.kind.working_limits:
+            k = self.plant.GetJointByName(name, self.model).position_start()
+            lower[k], upper[k] = max(lower[k], lo), min(upper[k], hi)
+        self.limits = (lower, upper)
+        return self.limits
+
+    def table_clearance(self, q) -> float:
+        """How far above the table top the lowest surface sample over it, of the bodies in
+        table_bodies, is (inf when none is over it; parts under the top do not count)."""
+        p = self.surface_samples(q, self.table_bodies)
+        if not len(p):
+            return math.inf
+        over = ((np.abs(p[:, 0]) <= TABLE_SIZE[0] / 2) & (np.abs(p[:, 1]) <= TABLE_SIZE[1] / 2)
+                & (p[:, 2] > TABLE_HEIGHT - TABLE_THICKNESS))
+        return float(np.min(p[over, 2]) - TABLE_HEIGHT) if over.any() else math.inf
+
+    def surface_samples(self, q, bodies=None) -> np.ndarray:
         """World points on the arm's collision cylinders (axis and rim, at both ends and the
-        middle of each):
-        where the arm is, for visibility and clearance checks."""
+        middle of each), of every body or of the named ones: where the arm is, for
+        visibility and clearance checks."""
         context = self._scratch_context()
         self.plant.SetPositions(context, q)
         points = []
         for body_index in self.plant.GetBodyIndices(self.model):
             body = self.plant.get_body(body_index)
+            if bodies is not None and body.name() not in bodies:
+                continue
             X_WB = self.plant.EvalBodyPoseInWorld(context, body)
             for p_B in self.samples_in_body.get(body.name(), ()):
                 points.append(X_WB.multiply(p_B))
@@ -94,8 +123,11 @@ def make_arm_model(name: str, kind: ArmKind | str, X_WB: RigidTransform,
                                             X_TM @ mount_to_grasp()))
     plant.Finalize()
     home = np.asarray(home if home is not None and len(home) else kind.home, float)
+    moving = plant.GetBodiesKinematicallyAffectedBy(
+        [plant.GetJointByName(j, model).index() for j in kind.joints[1:]])
     return ArmModel(name, kind, plant, model, grasp, X_WB, home,
-                    _cylinder_samples(plant, scene_graph, model))
+                    _cylinder_samples(plant, scene_graph, model),
+                    frozenset(plant.get_body(b).name() for b in moving))
 
 
 def _cylinder_samples(plant, scene_graph, model) -> dict:

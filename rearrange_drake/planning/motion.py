@@ -79,6 +79,7 @@ class JawPlan:
     q_above: np.ndarray  # joints above the pick on the branch the whole move stays on
 
 
+ARM_TABLE_CLEARANCE = 0.01  # m: the arm's links (not the gripper) stay this far above the top
 MAX_BRANCHES = 3  # IK branches above the pick tried per jaw direction (the seed's first)
 MAX_JOINT_STEP = 1.0  # rad between checked poses at most CHECK_STEP apart: more is a branch change
 CHECK_STEP = 0.03  # m (and CHECK_TURN rad) between the poses checked along a move
@@ -164,11 +165,13 @@ def _risen(arm, q, z: float) -> np.ndarray:
 
 
 def _follows(arm, poses, q_start) -> bool:
-    """Whether IK finds every pose in turn, each close (in joints) to the one before."""
+    """Whether IK finds every pose in turn, each close (in joints) to the one before, with
+    the arm clear of the table top."""
     q = q_start
     for pose in poses:  # bounded by the poses
         q_next = solve_ik(arm, pose, q)
-        if q_next is None or np.max(np.abs(q_next - q)) > MAX_JOINT_STEP:
+        if (q_next is None or np.max(np.abs(q_next - q)) > MAX_JOINT_STEP
+                or arm.table_clearance(q_next) < ARM_TABLE_CLEARANCE):
             return False
         q = q_next
     return True

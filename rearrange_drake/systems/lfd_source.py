@@ -32,7 +32,8 @@ from pydrake.trajectories import PiecewisePolynomial, PiecewisePose
 
 from rearrange_drake.models import TABLE_HEIGHT
 from rearrange_drake.planning.arm_model import solve_ik
-from rearrange_drake.planning.motion import OPEN, TRANSIT_HEIGHT, schedule_move, transit_waypoints
+from rearrange_drake.planning.motion import (OPEN, TRANSIT_HEIGHT, MoveSchedule, schedule_move,
+                                             transit_waypoints)
 from rearrange_drake.planning.order import regions_overlap, work_region
 from rearrange_drake.scene import Plan, SharedValue
 from rearrange_drake.timing import StageTimer
@@ -43,6 +44,8 @@ SETTLED_SPEED = 0.02  # rad/s: joints slower than this are still, the camera may
 MAX_SETTLE = 5.0  # s waited at most for that after a park
 TRANSIT_SPEED_SHARE = 0.4  # of each joint's rated speed, in joint-space transits
 MIN_TRANSIT = 1.0  # s
+ARRIVAL_TOLERANCE = 0.004  # m: at a checkpoint the fingertips must be this close to the command
+MAX_WAIT = 3.0  # s a move is held back, in all, at most
 TRANSIT_Z = TABLE_HEIGHT + TRANSIT_HEIGHT
 
 
@@ -59,6 +62,7 @@ class MoveRecord:
     path_xy: tuple  # the carried path (table plane), for plots
     pick: tuple = ()  # the object's (x, y, yaw) where it was picked
     place: tuple = ()  # and where it was to go
+    waited: float = 0.0  # s the move was held at its checkpoints for the arm to arrive
 
 
 @dc.dataclass(frozen=True)
@@ -78,6 +82,7 @@ class Busy:
     t_lift: float  # when to check its grasp; -1: checked, or nothing to check
     record: int
     region: tuple  # (x_min, y_min, x_max, y_max) of the table it works over, grown
+    schedule: MoveSchedule | None = None  # a move's schedule, as now timed (see _hold_back)
 
 
 @dc.dataclass(frozen=True)
@@ -125,6 +130,23 @@ def _transit(waypoints, t0: float, v_max) -> tuple[PiecewisePolynomial, float]:
         times, np.column_stack(waypoints), np.zeros(len(waypoints[0])),
         np.zeros(len(waypoints[0])))
     return traj, times[-1]
+
+
+def due_checkpoint(schedule: MoveSchedule, t: float, waited: float) -> float | None:
+    """The checkpoint of the schedule reached at t (within an update), if the move may still
+    wait (waited + the wait so far <= MAX_WAIT). Checkpoints: the jaws closing, the jaws
+    opening, the end."""
+    for c in (*schedule.width_times[1:], schedule.end):
+        if 0.0 <= t - c < 1.5 * UPDATE_PERIOD and waited + (t - c) <= MAX_WAIT:
+            return c
+    return None
+
+
+def still_coming(here, target, joint_speeds) -> bool:
+    """Whether to wait for an arm at a checkpoint: not there yet and still moving. One that
+    stopped short (held up by the table, by the object it sets down) is not waited for."""
+    return (float(np.linalg.norm(np.subtract(here, target))) > ARRIVAL_TOLERANCE
+            and float(np.max(np.abs(joint_speeds))) > SETTLED_SPEED)
 
 
 def _clamp(t: float, traj) -> float:
@@ -212,12 +234,11 @@ class LfdTrajectorySource(LeafSystem):
     def _q(self, arm: str, context) -> np.ndarray:
         return self._arm_state[arm].Eval(context)[:self._arms[arm].plant.num_positions()]
 
+    def _v(self, arm: str, context) -> np.ndarray:
+        return self._arm_state[arm].Eval(context)[self._arms[arm].plant.num_positions():]
+
     def _settled(self, context) -> bool:
-        for arm, port in self._arm_state.items():
-            nq = self._arms[arm].plant.num_positions()
-            if np.abs(port.Eval(context)[nq:]).max() > SETTLED_SPEED:
-                return False
-        return True
+        return all(np.abs(self._v(arm, context)).max() <= SETTLED_SPEED for arm in self._arms)
 
     def _park_target(self, arm: str, q_now) -> tuple[RigidTransform, np.ndarray]:
         """Of the arm's park candidates, the one reachable from its current joints that hides
@@ -295,6 +316,7 @@ class LfdTrajectorySource(LeafSystem):
     def _step_moves(self, ex: Execution, t: float, context) -> Execution:
         """Checks grasps after lifts, retires finished work, starts what may start; parks
         every arm (to look again) once nothing is running and nothing more may start."""
+        ex = self._hold_back(ex, t, context)
         ex = self._check_grasps(ex, t, context)
         if any(t >= b.t_end for b in ex.busy):
             ex = dc.replace(ex, busy=tuple(b for b in ex.busy if t < b.t_end))
@@ -303,6 +325,38 @@ class LfdTrajectorySource(LeafSystem):
                 ex = self._start_moves(ex, t, context)
         if not ex.busy and (ex.failed or not ex.queue):
             return self._park_all(dc.replace(ex, queue=()), t, context)
+        return ex
+
+    def _hold_back(self, ex: Execution, t: float, context) -> Execution:
+        """At a move's checkpoints (grasp pose reached, before the jaws close; set-down pose
+        reached, before they open; the retreat, before the next transit) the rest of its
+        schedule waits until the arm is there: a softly controlled arm (TIAGo) lags its
+        command by centimetres, and closed on the top edge of a flat object, or swept its
+        fingers sideways over a cup's rim. An arm that has stopped short (held up by the
+        table or by the object it sets down) is not waited for; at most MAX_WAIT per move."""
+        for k, b in enumerate(ex.busy):
+            s = b.schedule
+            if s is None:
+                continue
+            record = ex.records[b.record]
+            at = due_checkpoint(s, t, record.waited)
+            if at is None:
+                continue
+            here = self._arms[b.arm].grasp_pose(self._q(b.arm, context)).translation()
+            if not still_coming(here, s.pose_trajectory().GetPose(at).translation(),
+                                self._v(b.arm, context)):
+                continue
+            s = s.shifted(t - at)  # the checkpoint's pose is commanded again, from now on
+            command = ex.command(b.arm)
+            ex = ex.with_command(b.arm, dc.replace(command, pose=s.pose_trajectory(),
+                                                   width=s.width_trajectory()))
+            records = list(ex.records)
+            records[b.record] = dc.replace(record, t_end=s.end,
+                                           waited=record.waited + (t - at))
+            busy = list(ex.busy)
+            busy[k] = dc.replace(b, schedule=s, t_end=s.end,
+                                 t_lift=s.t_lift if b.t_lift >= 0 else b.t_lift)
+            ex = dc.replace(ex, busy=tuple(busy), records=tuple(records))
         return ex
 
     def _check_grasps(self, ex: Execution, t: float, context) -> Execution:
@@ -371,7 +425,7 @@ class LfdTrajectorySource(LeafSystem):
                             t, schedule.end, None, tuple(map(tuple, schedule.path_xy)),
                             tuple(move.pick), tuple(move.place))
         region = work_region([*points, *schedule.path_xy])
-        busy = Busy(move.arm, schedule.end, schedule.t_lift, len(ex.records), region)
+        busy = Busy(move.arm, schedule.end, schedule.t_lift, len(ex.records), region, schedule)
         ex = ex.with_command(move.arm, command)
         return dc.replace(ex, busy=ex.busy + (busy,), records=ex.records + (record,),
                           parked=tuple(a for a in ex.parked if a != move.arm))
