@@ -83,7 +83,8 @@ def test_move_schedule_shape(ur3):
     assert z[0] == pytest.approx(grasp_z + APPROACH)  # starts above the pick
     assert z.min() == pytest.approx(grasp_z, abs=1e-9)  # down to the fingertip height
     assert np.isclose(z, grasp_z + CARRY).sum() >= 10  # carried along the LfD path
-    assert s.widths == [0.05, 0.0, 0.05]  # open (knife 20 mm + margin), closed, open again
+    # Open (knife 20 mm + margin), closed, and only a little open to let go.
+    assert s.widths == pytest.approx([0.05, 0.0, 0.032])
     assert s.width_times[1] < s.t_lift < s.width_times[2]
     # The jaws turn by exactly the object's yaw change.
     first, last = s.poses[0].rotation(), s.poses[-1].rotation()

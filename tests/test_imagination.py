@@ -93,6 +93,19 @@ def test_selection_prefers_exact_then_fewest_extras_then_tidiness():
     assert select(judged).record.index == 1
 
 
+def test_selection_prefers_candidates_whose_moves_an_arm_can_do():
+    def with_moves(j, labels):
+        return dc.replace(j, moves=tuple((label, (0, 0, 0), (0.1, 0, 0)) for label in labels))
+    judged = [with_moves(_judged(0, "exact", 0, 0.9), ["cup", "cup", "fork"]),
+              with_moves(_judged(1, "exact", 0, 0.8), ["cup", "fork", "fork"]),
+              with_moves(_judged(2, "exact", 0, 0.7), ["fork", "fork", "fork"])]
+    doable = lambda label, pick, place: label == "fork"
+    assert select(judged, doable).record.index == 2  # every move doable, though less tidy
+    # None fully doable: the one with the most doable moves, not the tidiest.
+    assert select(judged[:2], doable).record.index == 1
+    assert select(judged[:2]).record.index == 0  # without the test, the tidiest
+
+
 def test_selection_with_no_match_ends():
     assert select([_judged(k, "invalid", 0, 0.0) for k in range(1000)]) is None
     assert select([]) is None

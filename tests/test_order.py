@@ -82,6 +82,29 @@ def test_objects_at_their_goals_stay():
     assert plan_order(items, HALF).moves == []
 
 
+def test_a_buffer_spot_keeps_room_for_the_fingers_where_the_table_has_it():
+    from rearrange_drake.geometry import obb_corners, obbs_overlap
+    from rearrange_drake.planning.order import BUFFER_CLEARANCE, CLEARANCE, find_buffer
+    a = Item("a", BOX, (-0.1, 0.0, 0.0), (0.1, 0.0, 0.0))
+    others = {"b": (0.1, 0.0, 0.0), "c": (-0.1, 0.1, 0.0)}
+    where = {"a": a.start, **others}
+    sizes = {"a": BOX, "b": BOX, "c": BOX}
+    goals = {"a": a.goal, "b": (-0.1, 0.0, 0.0), "c": (-0.1, 0.1, 0.0)}
+    spot = find_buffer(a, where, goals, sizes, HALF, lambda xy: True)
+    corners = obb_corners(spot[:2], BOX, spot[2])
+    for n, p in [*others.items(), *goals.items()]:
+        if n != "a":
+            assert not obbs_overlap(corners, obb_corners(p[:2], BOX, p[2]), BUFFER_CLEARANCE - 1e-9)
+    # A table with no roomy spot left still gives one at the tight clearance.
+    b = (0.1, 0.0, 0.0)
+    where, goals, sizes = {"a": a.start, "b": b}, {"a": a.goal, "b": a.start}, {"a": BOX, "b": BOX}
+    tight = find_buffer(a, where, goals, sizes, (0.26, 0.1), lambda xy: True)
+    assert tight is not None
+    corners = obb_corners(tight[:2], BOX, tight[2])
+    assert not obbs_overlap(corners, obb_corners(b[:2], BOX, b[2]), CLEARANCE - 1e-9)
+    assert obbs_overlap(corners, obb_corners(a.start[:2], BOX, 0.0), BUFFER_CLEARANCE)  # b goal
+
+
 def test_no_buffer_space_is_reported_not_a_hang():
     a = Item("a", BOX, (-0.1, 0.0, 0.0), (0.1, 0.0, 0.0))
     b = Item("b", BOX, (0.1, 0.0, 0.0), (-0.1, 0.0, 0.0))

@@ -138,12 +138,18 @@ def select(judged: list[Judged], doable=None) -> Judged | None:
 
     doable(label, pick, place) -> bool, when given, is the exact (and slower) test that an arm
     can carry the object there: the candidates are tried in the order above and the first whose
-    every move is doable wins; if none is, the order above decides alone."""
-    if doable is not None:
-        for j in _in_preference_order(judged):  # bounded by the candidates
-            if all(doable(*move) for move in j.moves):
-                return j
-    return _preferred(judged)
+    every move is doable wins; if none is, the one with the most doable moves (the first of
+    those in the order above)."""
+    if doable is None:
+        return _preferred(judged)
+    best, best_count = None, -1
+    for j in _in_preference_order(judged):  # bounded by the candidates
+        count = sum(bool(doable(*move)) for move in j.moves)
+        if count == len(j.moves):
+            return j
+        if count > best_count:
+            best, best_count = j, count
+    return best
 
 
 def _in_preference_order(judged: list[Judged]) -> list[Judged]:

@@ -39,6 +39,8 @@ CLOSED = 0.0
 JAW_MARGIN = 0.03  # m: around an object the jaws open only its grasp width plus this, so the
 # fingers do not come down on a neighbour a tidy layout placed a few centimetres away
 TRANSIT_HEIGHT = 0.25  # m above the table: free-space transits pass this high
+RELEASE_MARGIN = 0.012  # m: to let go the jaws open only this much wider than the object (a
+# wide-open finger pushed the neighbour a tidy layout had placed beside it)
 MIN_LFD_DISTANCE = 0.03  # m: shorter moves go straight
 PATH_POINTS = 25  # LfD path samples kept for the schedule
 PATH_EDGE_MARGIN = 0.02  # m: a carried path stays this far inside the table's edge
@@ -290,5 +292,6 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
     keys.append(retreat)
     times.append(times[-1] + _duration(place, retreat))
     opening = min(OPEN, cls.grasp.width + JAW_MARGIN)
-    widths = ([t0, t_close, t_open], [opening, CLOSED, opening])
+    release = min(opening, cls.grasp.width + RELEASE_MARGIN)
+    widths = ([t0, t_close, t_open], [opening, CLOSED, release])
     return MoveSchedule(times, keys, *widths, np.array(path), t_lift, jaws.q_above)

@@ -21,6 +21,8 @@ from rearrange_drake.geometry import inside_rectangle, obb_corners, obbs_overlap
 
 CLEARANCE = 0.01  # m kept between footprints when checking a placement
 BUFFER_GRID = 0.03  # m between candidate buffer spots
+BUFFER_CLEARANCE = 0.05  # m a buffer spot keeps from the others, where the table has room: the
+# fingers come down beside the object there, and beside its neighbours when they are moved
 
 
 @dc.dataclass(frozen=True)
@@ -116,7 +118,8 @@ def plan_order(items, table_half, position_tol: float = 0.005, yaw_tol: float = 
 def find_buffer(item: Item, where: dict, goals: dict, sizes: dict, table_half,
                 reachable) -> tuple[float, float, float] | None:
     """A free spot for `item`: clear of every object where it stands and of every goal, inside
-    the table and reachable; the one nearest its current place (a bounded grid search)."""
+    the table and reachable; the one nearest its current place (a bounded grid search), with
+    BUFFER_CLEARANCE around it if any spot has, else CLEARANCE."""
     pose = where[item.name]
     hx, hy = table_half
     xs = np.arange(-hx + BUFFER_GRID, hx, BUFFER_GRID)
@@ -125,14 +128,15 @@ def find_buffer(item: Item, where: dict, goals: dict, sizes: dict, table_half,
                    key=lambda p: math.hypot(p[0] - pose[0], p[1] - pose[1]))
     others = [(_corners(sizes[n], p)) for n, p in where.items() if n != item.name]
     others += [_corners(sizes[n], g) for n, g in goals.items() if n != item.name]
-    for x, y in spots:
-        for yaw in (pose[2], pose[2] + math.pi / 2):
-            c = _corners(item.size, (x, y, yaw))
-            if not inside_rectangle(c, table_half, 0.03) or not reachable((x, y)):
-                continue
-            if any(obbs_overlap(c, o, CLEARANCE) for o in others):
-                continue
-            return (x, y, yaw % (2 * math.pi))
+    for clearance in (BUFFER_CLEARANCE, CLEARANCE):  # roomy if the table allows
+        for x, y in spots:
+            for yaw in (pose[2], pose[2] + math.pi / 2):
+                c = _corners(item.size, (x, y, yaw))
+                if not inside_rectangle(c, table_half, 0.03) or not reachable((x, y)):
+                    continue
+                if any(obbs_overlap(c, o, clearance) for o in others):
+                    continue
+                return (x, y, yaw % (2 * math.pi))
     return None
 
 
