@@ -234,3 +234,14 @@ def test_tiago_keeps_its_shoulder_off_the_table():
     low[0] = 0.0  # torso all the way down
     assert tiago.table_clearance(low) < ARM_TABLE_CLEARANCE
     assert tiago.lower[0] >= 0.06 and tiago.upper[0] == pytest.approx(0.35)
+
+
+def test_ik_branches_are_distinct_solutions_of_the_same_pose(ur3):
+    from pydrake.math import RigidTransform
+    from rearrange_drake.planning.arm_model import ik_branches, top_down_rotation
+    pose = RigidTransform(top_down_rotation(0.4), [0.1, -0.15, TABLE_HEIGHT + 0.1])
+    branches = list(ik_branches(ur3, pose, ur3.home))
+    assert len(branches) >= 2
+    for k, q in enumerate(branches):
+        np.testing.assert_allclose(ur3.grasp_pose(q).translation(), pose.translation(), atol=2e-4)
+        assert all(np.max(np.abs(q - other)) > 1.0 for other in branches[:k])
