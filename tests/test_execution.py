@@ -199,6 +199,11 @@ def test_a_transit_stays_high_where_the_arm_changes_its_branch():
                for t in np.linspace(0.0, end, 50)]
     assert min(heights) > 0.85 - 0.005
     assert max(heights) > 0.85 + 0.08
+    # An arm already where it is sent, above the transit height (a park): still a transit.
+    q_high = waypoints[2]
+    still = transit_waypoints(tiago, q_high, q_high, TABLE_HEIGHT + 0.1)
+    assert len(still) == 2
+    _transit(still, 0.0, tiago.plant.GetVelocityUpperLimits())
 
 
 def test_a_move_waits_at_its_checkpoints_only_for_an_arm_still_coming(ur3):

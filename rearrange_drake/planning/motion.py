@@ -143,10 +143,10 @@ def transit_waypoints(arm, q_now, q_target, z: float) -> list:
     there, clear of what stands on the table. A rise the arm cannot finish stops as high as
     the chain got."""
     waypoints = [np.asarray(q_now, float)]
-    for q in (_risen(arm, q_now, z), _risen(arm, q_target, z), np.asarray(q_target, float)):
+    for q in (_risen(arm, q_now, z), _risen(arm, q_target, z)):
         if np.max(np.abs(q - waypoints[-1])) > 1e-6:
             waypoints.append(q)
-    return waypoints
+    return waypoints + [np.asarray(q_target, float)]  # at least two, even when already there
 
 
 def _risen(arm, q, z: float) -> np.ndarray:
