@@ -106,24 +106,52 @@ def plan_jaws(pick_yaw: float, place_yaw: float, arm, pick_xyz, place_xyz, path_
     turns = (short, short - math.copysign(2 * math.pi, short or 1.0))
     path_xy = np.asarray(path_xy, float)
     progress = _arc_fraction(path_xy)
+    length = float(np.sum(np.linalg.norm(np.diff(path_xy, axis=0), axis=1)))
     z = pick_xyz[2]
     for flip in (0.0, math.pi):
         a = pick_yaw + math.pi / 2 + flip
+        options = []  # (turn, the poses checked along the move), independent of the branch
+        for turn in turns:
+            poses = _vertical(pick_xyz, z + approach, z, a)
+            poses += _vertical(pick_xyz, z, z + carry, a)
+            n = max(2, math.ceil(max(length / CHECK_STEP, abs(turn) / CHECK_TURN)))
+            for u in np.linspace(0.0, 1.0, n + 1)[1:]:
+                xy = [np.interp(u, progress, path_xy[:, k]) for k in range(2)]
+                poses.append(_top_down(xy, z + carry, a + u * turn))
+            poses += _vertical(place_xyz, z + carry, z, a + turn)
+            options.append((turn, poses))
         branches = ik_branches(arm, _top_down(pick_xyz, z + approach, a), q_seed, MAX_JOINT_STEP)
-        # Lazily: a later branch is solved only when the ones before fail (product would not).
+        # Lazily: a later branch is solved only when the ones before fail.
         for q_above in itertools.islice(branches, MAX_BRANCHES):
-            for turn in turns:
-                poses = _vertical(pick_xyz, z + approach, z, a)
-                poses += _vertical(pick_xyz, z, z + carry, a)
-                length = float(np.sum(np.linalg.norm(np.diff(path_xy, axis=0), axis=1)))
-                n = max(2, math.ceil(max(length / CHECK_STEP, abs(turn) / CHECK_TURN)))
-                for u in np.linspace(0.0, 1.0, n + 1)[1:]:
-                    xy = [np.interp(u, progress, path_xy[:, k]) for k in range(2)]
-                    poses.append(_top_down(xy, z + carry, a + u * turn))
-                poses += _vertical(place_xyz, z + carry, z, a + turn)
+            for turn, poses in options:
                 if _follows(arm, poses, q_above):
                     return JawPlan(a, turn, q_above)
     return None
+
+
+@dc.dataclass(frozen=True)
+class MoveGeometry:
+    """Where a move's fingertips go: grasp points at the pick and the place (world xy), the
+    fingertip height (world z), the carried LfD path between them and the carry height."""
+    pick_xy: np.ndarray
+    place_xy: np.ndarray
+    z: float
+    path: np.ndarray
+    carry: float
+
+
+def plan_move(label: str, pick, place, arm, q_seed) -> tuple[MoveGeometry, JawPlan | None]:
+    """A move of a `label` object from pick to place ((x, y, yaw) each): its geometry and the
+    jaw plan the arm can follow (None if none): what the planner checks and execution runs."""
+    cls = load_catalogue()[label]
+    pick_xy = grasp_point_xy(cls, pick[:2], pick[2])
+    place_xy = grasp_point_xy(cls, place[:2], place[2])
+    z = TABLE_HEIGHT + fingertip_height(cls)
+    g = MoveGeometry(pick_xy, place_xy, z, lfd_path(pick_xy, place_xy),
+                     carry_height(pick_xy, place_xy))
+    jaws = plan_jaws(pick[2], place[2], arm, [*pick_xy, z], [*place_xy, z], g.path, q_seed,
+                     APPROACH, g.carry)
+    return g, jaws
 
 
 def _top_down(xy, z: float, yaw: float) -> RigidTransform:
@@ -246,16 +274,10 @@ def _carry_phases(progress: np.ndarray, duration: float) -> np.ndarray:
 def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
     """The move's pose and jaw schedule, starting above the pick at time t0 (the arm gets
     there in joint space first: see systems.lfd_source), or None if IK fails."""
-    cls = load_catalogue()[move.label]
-    pick_xy = grasp_point_xy(cls, move.pick[:2], move.pick[2])
-    place_xy = grasp_point_xy(cls, move.place[:2], move.place[2])
-    z = TABLE_HEIGHT + fingertip_height(cls)
-    path = lfd_path(pick_xy, place_xy)
-    carry = carry_height(pick_xy, place_xy)
-    jaws = plan_jaws(move.pick[2], move.place[2], arm, [*pick_xy, z], [*place_xy, z], path,
-                     q_seed, APPROACH, carry)
+    g, jaws = plan_move(move.label, move.pick, move.place, arm, q_seed)
     if jaws is None:
         return None
+    pick_xy, place_xy, z, path, carry = g.pick_xy, g.place_xy, g.z, g.path, g.carry
     a, turn = jaws.pick_yaw, jaws.turn
     r_pick, r_place = top_down_rotation(a), top_down_rotation(a + turn)
     up = lambda xy, h, r: RigidTransform(r, [xy[0], xy[1], z + h])
@@ -291,7 +313,8 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
     retreat = up(place_xy, APPROACH, r_place)
     keys.append(retreat)
     times.append(times[-1] + _duration(place, retreat))
-    opening = min(OPEN, cls.grasp.width + JAW_MARGIN)
-    release = min(opening, cls.grasp.width + RELEASE_MARGIN)
+    width = load_catalogue()[move.label].grasp.width
+    opening = min(OPEN, width + JAW_MARGIN)
+    release = min(opening, width + RELEASE_MARGIN)
     widths = ([t0, t_close, t_open], [opening, CLOSED, release])
     return MoveSchedule(times, keys, *widths, np.array(path), t_lift, jaws.q_above)

@@ -56,17 +56,11 @@ class Reach:
         return [a for a in self.arms_for(label, pick, place) if self._carries(a, label, pick, place)]
 
     def _carries(self, arm: str, label: str, pick, place) -> bool:
-        from rearrange_drake.planning.motion import APPROACH, carry_height, lfd_path, plan_jaws
+        from rearrange_drake.planning.motion import plan_move
         key = ("carry", arm, label, *(round(v, 3) for v in (*pick, *place)))
         if key not in self._cache:
             model = self.arms[arm]
-            cls = load_catalogue()[label]
-            a = grasp_point_xy(cls, pick[:2], pick[2])
-            b = grasp_point_xy(cls, place[:2], place[2])
-            z = TABLE_HEIGHT + fingertip_height(cls)
-            self._cache[key] = plan_jaws(pick[2], place[2], model, [*a, z], [*b, z],
-                                         lfd_path(a, b), model.home, APPROACH,
-                                         carry_height(a, b)) is not None
+            self._cache[key] = plan_move(label, pick, place, model, model.home)[1] is not None
         return self._cache[key]
 
     def point_reachable(self, xy) -> bool:
