@@ -32,29 +32,17 @@ class ArmModel:
     samples_in_body: dict  # body name -> [points in the body frame] on its collision shapes
     # Bodies that move with more than the first joint: the ones that can come down on the table
     # (the others are the arm's mount, which may stand on it).
-    table_bodies: frozenset = frozenset()
+    table_bodies: frozenset
+    limits: tuple  # (lower, upper): the model's joint limits narrowed by the kind's working_limits
     fk_context: object = dc.field(default=None, repr=False, compare=False)  # made on first use
-    limits: tuple = dc.field(default=None, repr=False, compare=False)  # (lower, upper), first use
 
     @property
     def lower(self) -> np.ndarray:
-        return self._limits()[0]
+        return self.limits[0]
 
     @property
     def upper(self) -> np.ndarray:
-        return self._limits()[1]
-
-    def _limits(self) -> tuple[np.ndarray, np.ndarray]:
-        """The model's joint limits, narrowed by the kind's working_limits."""
-        if self.limits is not None:
-            return self.limits
-        lower = self.plant.GetPositionLowerLimits().copy()
-        upper = self.plant.GetPositionUpperLimits().copy()
-        for name, lo, hi in self.kind.working_limits:
-            k = self.plant.GetJointByName(name, self.model).position_start()
-            lower[k], upper[k] = max(lower[k], lo), min(upper[k], hi)
-        self.limits = (lower, upper)
-        return self.limits
+        return self.limits[1]
 
     def table_clearance(self, q) -> float:
         """How far above the table top the lowest surface sample over it, of the bodies in
@@ -127,7 +115,18 @@ def make_arm_model(name: str, kind: ArmKind | str, X_WB: RigidTransform,
         [plant.GetJointByName(j, model).index() for j in kind.joints[1:]])
     return ArmModel(name, kind, plant, model, grasp, X_WB, home,
                     _cylinder_samples(plant, scene_graph, model),
-                    frozenset(plant.get_body(b).name() for b in moving))
+                    frozenset(plant.get_body(b).name() for b in moving),
+                    _working_limits(plant, model, kind))
+
+
+def _working_limits(plant, model, kind: ArmKind) -> tuple[np.ndarray, np.ndarray]:
+    """The model's joint limits, narrowed by the kind's working_limits."""
+    lower = plant.GetPositionLowerLimits().copy()
+    upper = plant.GetPositionUpperLimits().copy()
+    for name, lo, hi in kind.working_limits:
+        k = plant.GetJointByName(name, model).position_start()
+        lower[k], upper[k] = max(lower[k], lo), min(upper[k], hi)
+    return lower, upper
 
 
 def _cylinder_samples(plant, scene_graph, model) -> dict:
