@@ -36,9 +36,6 @@ from rearrange_drake.timing import StageTimer
 DIFF_IK_PERIOD = 0.005  # s
 VELOCITY_SHARE = 0.8  # of each joint's rated velocity that differential IK may use
 PARK_HEIGHT = 0.35  # m above the table
-CENTERING_GAIN = 1.0  # 1/s: a redundant arm (TIAGo: torso + 7) drifts, in the null space of
-# the task, towards its working posture instead of running a joint into its limit on a long carry
-WORKING_REACH = 0.35  # m from the base towards the table centre, 10 cm up: the working posture
 
 
 class JointCommandSelector(LeafSystem):
@@ -85,17 +82,6 @@ def _visible_points(arm: ArmModel, q, camera, table_half) -> int:
         if abs(hit[0]) <= table_half[0] and abs(hit[1]) <= table_half[1]:
             seen += 1
     return seen
-
-
-def working_posture(arm: ArmModel) -> np.ndarray:
-    """Joints holding the gripper top-down WORKING_REACH in front of the base, 10 cm above the
-    table (home if IK cannot): the posture differential IK keeps a redundant arm near."""
-    base = arm.X_WB.translation()[:2]
-    towards = -base / max(float(np.linalg.norm(base)), 1e-9)
-    xy = base + WORKING_REACH * towards
-    q = solve_top_down(arm, [xy[0], xy[1], TABLE_HEIGHT + 0.1],
-                       math.atan2(towards[1], towards[0]) + math.pi / 2, arm.home)
-    return arm.home if q is None else q
 
 
 def park_candidates(arm: ArmModel, camera) -> list[RigidTransform]:
@@ -178,8 +164,10 @@ def add_rearrangement(builder, station: Station, scenario=None,
         params.set_joint_position_limits((arm.lower, arm.upper))
         v_max = VELOCITY_SHARE * arm.plant.GetVelocityUpperLimits()
         params.set_joint_velocity_limits((-v_max, v_max))
-        params.set_nominal_joint_position(working_posture(arm))
-        params.set_joint_centering_gain(CENTERING_GAIN * np.eye(arm.plant.num_velocities()))
+        # No joint centering: TIAGo's top-down postures lie against the limits of its shoulder
+        # and wrist, and pulled in the null space towards a fixed posture it drove joints into
+        # them until it stuck (36 times in one run, 13 cm off its command); with none it keeps
+        # to the branch the move was planned on.
         ik = builder.AddSystem(DifferentialInverseKinematicsIntegrator(
             arm.plant, arm.plant.world_frame(), arm.grasp_frame, DIFF_IK_PERIOD, params))
         ik.set_name(f"{name}.diff_ik")

@@ -134,6 +134,8 @@ class Move:
     pick: tuple[float, float, float]  # object pose (x, y, yaw) where it stands
     place: tuple[float, float, float]  # where it goes
     buffer: bool  # a temporary spot that breaks a cycle; the object moves on later
+    opening: float | None = None  # jaw opening at the pick (m), narrowed beside neighbours;
+    # None: the class's default (planning.motion.jaw_opening)
 
 
 @dc.dataclass(frozen=True)

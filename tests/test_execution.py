@@ -226,6 +226,17 @@ def test_a_move_waits_at_its_checkpoints_only_for_an_arm_still_coming(ur3):
     assert not still_coming(target + [0, 0, ARRIVAL_TOLERANCE / 2], target, moving)  # there
 
 
+def test_a_move_held_at_its_end_stays_busy_until_its_arm_arrives(ur3):
+    from rearrange_drake.systems.lfd_source import Busy, still_busy
+    move = Move(0, "knife", "ur3", (0.06, -0.12, 2.0), (0.0, -0.2, math.pi / 2), False)
+    s = schedule_move(move, ur3, 0.0, ur3.home)
+    t = s.end + 0.016  # the update after the end, the arm still rising to the retreat
+    held = s.shifted(t - s.end)  # what _hold_back does: the end checkpoint is now
+    busy = (Busy("ur3", held.end, -1.0, 0, (0, 0, 0, 0), held),)
+    assert still_busy(busy, t) == busy  # looked at again next update
+    assert still_busy(busy, t + 0.02) == ()
+
+
 def test_tiago_keeps_its_shoulder_off_the_table():
     from rearrange_drake.planning.arm_model import solve_top_down
     from rearrange_drake.planning.motion import ARM_TABLE_CLEARANCE

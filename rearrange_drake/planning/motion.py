@@ -14,6 +14,7 @@ import numpy as np
 from pydrake.math import RigidTransform
 from pydrake.trajectories import PiecewisePolynomial, PiecewisePose
 
+from rearrange_drake.geometry import obb_corners, obbs_overlap, rotation_2d
 from rearrange_drake.lfd.datasets import choose_dataset, shipped_dataset
 from rearrange_drake.lfd.relevance import LfdConfig, generate_path_from
 from rearrange_drake.lfd.tpgmm import TaskFrame
@@ -27,11 +28,11 @@ CARRY = 0.12  # m above the grasp height while carrying: a long object tilting i
 TURN_LIFT = 0.03  # m: an object turned where it stands is lifted only this much (its turned
 # footprint is checked clear; a folded arm near its base may not reach CARRY there)
 PLACE_CLEARANCE = 0.002  # released this much above where it was picked from the table
-SPEED = 0.12  # m/s of the fingertips
-TURN_RATE = 1.0  # rad/s
+SPEED = 0.18  # m/s of the fingertips
+TURN_RATE = 2.0  # rad/s
 MIN_SEGMENT = 0.4  # s
 MIN_JERK_PEAK = 1.875  # peak over mean speed of a minimum-jerk profile
-SET_DOWN_HEIGHT = 0.02  # m: the descent slows down this high above the release
+SET_DOWN_HEIGHT = 0.02  # m: descents slow down this high above the grasp and the release
 SET_DOWN_SLOWDOWN = 2.0  # and takes this many times its usual duration from there
 GRIP_TIME = 0.8  # s to close, or open, with the arm still
 OPEN = 0.085
@@ -41,6 +42,9 @@ JAW_MARGIN = 0.03  # m: around an object the jaws open only its grasp width plus
 TRANSIT_HEIGHT = 0.25  # m above the table: free-space transits pass this high
 RELEASE_MARGIN = 0.012  # m: to let go the jaws open only this much wider than the object (a
 # wide-open finger pushed the neighbour a tidy layout had placed beside it)
+FINGER_SIZE = (0.022, 0.010)  # m: a finger's footprint, across and along the closing axis
+FINGER_CLEARANCE = 0.003  # m: a finger coming down keeps this far from a neighbour's footprint
+OPENING_STEP = 0.003  # m: openings tried from width + JAW_MARGIN down to width + RELEASE_MARGIN
 MIN_LFD_DISTANCE = 0.03  # m: shorter moves go straight
 PATH_POINTS = 25  # LfD path samples kept for the schedule
 PATH_EDGE_MARGIN = 0.02  # m: a carried path stays this far inside the table's edge
@@ -152,6 +156,34 @@ def plan_move(label: str, pick, place, arm, q_seed) -> tuple[MoveGeometry, JawPl
     jaws = plan_jaws(pick[2], place[2], arm, [*pick_xy, z], [*place_xy, z], g.path, q_seed,
                      APPROACH, g.carry)
     return g, jaws
+
+
+def finger_footprints(label: str, pose, opening: float) -> list:
+    """Corners (4, 2) of the two fingers' footprints around a `label` object at pose
+    (x, y, yaw) with the jaws open to `opening`: they close along the object's y axis."""
+    cls = load_catalogue()[label]
+    centre = grasp_point_xy(cls, pose[:2], pose[2])
+    across = rotation_2d(pose[2]) @ [0.0, 1.0]
+    offset = opening / 2 + FINGER_SIZE[1] / 2
+    return [obb_corners(centre + side * offset * across, FINGER_SIZE, pose[2])
+            for side in (-1.0, 1.0)]
+
+
+def jaw_opening(label: str, pose, others=()) -> float:
+    """How wide the jaws open to pick a `label` object at pose (x, y, yaw): its grasp width
+    plus JAW_MARGIN (at most OPEN), narrowed where a finger coming down would land within
+    FINGER_CLEARANCE of a neighbour (others: footprint corners), but never below the width
+    plus RELEASE_MARGIN (a tidy layout puts cutlery a few centimetres apart). Bounded by the
+    openings tried."""
+    width = load_catalogue()[label].grasp.width
+    widest = min(OPEN, width + JAW_MARGIN)
+    narrowest = min(widest, width + RELEASE_MARGIN)
+    steps = max(0, math.floor((widest - narrowest) / OPENING_STEP + 1e-9))
+    for opening in [widest - k * OPENING_STEP for k in range(steps + 1)]:
+        fingers = finger_footprints(label, pose, opening)
+        if not any(obbs_overlap(f, c, FINGER_CLEARANCE) for f in fingers for c in others):
+            return opening
+    return narrowest
 
 
 def _top_down(xy, z: float, yaw: float) -> RigidTransform:
@@ -281,10 +313,13 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
     a, turn = jaws.pick_yaw, jaws.turn
     r_pick, r_place = top_down_rotation(a), top_down_rotation(a + turn)
     up = lambda xy, h, r: RigidTransform(r, [xy[0], xy[1], z + h])
-    keys = [up(pick_xy, APPROACH, r_pick), up(pick_xy, 0.0, r_pick)]
-    times = [t0]
-    for pose in keys[1:]:
-        times.append(times[-1] + _duration(keys[len(times) - 1], pose))
+    # Down to the grasp, the last centimetres slowly (as at the set-down): an arm that comes
+    # in fast lags its command, and jaws closing while the fingertips still descend drag a
+    # flat object's sides down and tip it in the grasp.
+    above, near_pick = up(pick_xy, APPROACH, r_pick), up(pick_xy, SET_DOWN_HEIGHT, r_pick)
+    keys = [above, near_pick, up(pick_xy, 0.0, r_pick)]
+    times = [t0, t0 + _duration(above, near_pick)]
+    times.append(times[-1] + SET_DOWN_SLOWDOWN * _duration(near_pick, keys[-1]))
     t_close = times[-1]
     keys.append(keys[-1])
     times.append(t_close + GRIP_TIME)
@@ -314,7 +349,7 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
     keys.append(retreat)
     times.append(times[-1] + _duration(place, retreat))
     width = load_catalogue()[move.label].grasp.width
-    opening = min(OPEN, width + JAW_MARGIN)
+    opening = move.opening if move.opening is not None else jaw_opening(move.label, move.pick)
     release = min(opening, width + RELEASE_MARGIN)
     widths = ([t0, t_close, t_open], [opening, CLOSED, release])
     return MoveSchedule(times, keys, *widths, np.array(path), t_lift, jaws.q_above)

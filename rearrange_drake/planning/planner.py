@@ -14,6 +14,7 @@ from rearrange_drake.geometry import obb_corners, obbs_overlap, yaw_error
 from rearrange_drake.models import TABLE_HEIGHT, TABLE_SIZE, load_catalogue
 from rearrange_drake.planning.arm_model import solve_top_down
 from rearrange_drake.planning.grasp import closing_yaw, fingertip_height, grasp_point_xy
+from rearrange_drake.planning.motion import jaw_opening, plan_move
 from rearrange_drake.planning.order import Item, interleave_arms, plan_order
 from rearrange_drake.scene import Move, Plan
 
@@ -56,7 +57,6 @@ class Reach:
         return [a for a in self.arms_for(label, pick, place) if self._carries(a, label, pick, place)]
 
     def _carries(self, arm: str, label: str, pick, place) -> bool:
-        from rearrange_drake.planning.motion import plan_move
         key = ("carry", arm, label, *(round(v, 3) for v in (*pick, *place)))
         if key not in self._cache:
             model = self.arms[arm]
@@ -135,6 +135,7 @@ def make_plan(observation, goal, reach: Reach, tol: Tolerance = Tolerance()) -> 
             moves.append(Move(int(m.name), label, _nearest(arms, reach, frm), frm, to, buffer))
     moves = interleave_arms(moves, lambda label: catalogue[label].footprint(),
                             defer=split)
+    moves = _with_openings(moves, observation)
     unmovable += [(int(n), labels[n], why) for n, why in order.unmovable.items()]
     # A slot no observed object fills: something was not seen (occluded, knocked out of view).
     filled = {j for j in goal.assignment if j >= 0}
@@ -143,6 +144,20 @@ def make_plan(observation, goal, reach: Reach, tol: Tolerance = Tolerance()) -> 
             unmovable.append((-1, slot.label, "its goal slot is empty and no such object is "
                                               "seen on the table"))
     return Plan(tuple(moves), observation.capture_id, tuple(sorted(unmovable)))
+
+
+def _with_openings(moves, observation) -> list:
+    """Each move's jaw opening, narrowed beside the objects standing around its pick when it
+    starts (where the moves before it, in order, have put them)."""
+    where = {k: (o.xy[0], o.xy[1], o.yaw) for k, o in enumerate(observation.objects)}
+    labels = [o.label for o in observation.objects]
+    out = []
+    for move in moves:
+        others = [_footprint(labels[k], pose) for k, pose in where.items()
+                  if k != move.object_index]
+        out.append(dc.replace(move, opening=jaw_opening(move.label, move.pick, others)))
+        where[move.object_index] = move.place
+    return out
 
 
 REGRASP_YAWS = 7  # yaws tried for turning an object where it stands before carrying it

@@ -44,7 +44,7 @@ SETTLED_SPEED = 0.02  # rad/s: joints slower than this are still, the camera may
 MAX_SETTLE = 5.0  # s waited at most for that after a park
 TRANSIT_SPEED_SHARE = 0.4  # of each joint's rated speed, in joint-space transits
 MIN_TRANSIT = 1.0  # s
-ARRIVAL_TOLERANCE = 0.004  # m: at a checkpoint the fingertips must be this close to the command
+ARRIVAL_TOLERANCE = 0.0015  # m: at a checkpoint the fingertips must be this close to the command
 MAX_WAIT = 3.0  # s a move is held back, in all, at most
 TRANSIT_Z = TABLE_HEIGHT + TRANSIT_HEIGHT
 
@@ -147,6 +147,14 @@ def still_coming(here, target, joint_speeds) -> bool:
     stopped short (held up by the table, by the object it sets down) is not waited for."""
     return (float(np.linalg.norm(np.subtract(here, target))) > ARRIVAL_TOLERANCE
             and float(np.max(np.abs(joint_speeds))) > SETTLED_SPEED)
+
+
+def still_busy(busy, t: float) -> tuple:
+    """The work not finished at t. Work ends once its end has passed: a move held back at its
+    end checkpoint ends at t, and stays until the next update looks again whether its arm has
+    arrived (retired at once, it left an arm 7 cm below its retreat to start the next transit
+    there, through the cup it had just let go)."""
+    return tuple(b for b in busy if t <= b.t_end)
 
 
 def _clamp(t: float, traj) -> float:
@@ -318,8 +326,8 @@ class LfdTrajectorySource(LeafSystem):
         every arm (to look again) once nothing is running and nothing more may start."""
         ex = self._hold_back(ex, t, context)
         ex = self._check_grasps(ex, t, context)
-        if any(t >= b.t_end for b in ex.busy):
-            ex = dc.replace(ex, busy=tuple(b for b in ex.busy if t < b.t_end))
+        if any(t > b.t_end for b in ex.busy):
+            ex = dc.replace(ex, busy=still_busy(ex.busy, t))
         if not ex.failed and ex.queue:
             with self._timer.stage("trajectories"):
                 ex = self._start_moves(ex, t, context)
