@@ -67,6 +67,16 @@ def test_geometric_finds_classifies_and_localises(frame):
     assert fork.z == pytest.approx(0.75 + 0.012, abs=0.003)  # the handle's top, from depth
 
 
+def test_a_cups_yaw_is_precise_enough_to_correct_it_within_tolerance():
+    # Matching heights alone left a cup up to 3.7 degrees off (its handle is small); the
+    # execution loop corrects a cup to 0.02 rad only if it sees it well inside that.
+    cups = [("cup", (-0.30, -0.20), 200.0), ("cup", (0.20, -0.10), 100.0),
+            ("cup", (0.32, 0.20), 30.0), ("cup", (-0.05, 0.18), 287.0)]
+    station, specs, rgb, depth, _ = render(cups)
+    obs = observe(rgb, depth, station.camera_model(), GeometricSegmenter())
+    _check(obs, specs, pos_tol=0.002, yaw_tol_deg=0.5)
+
+
 def test_ground_truth_backend_localises(frame):
     station, specs, rgb, depth, labels = frame
     obs = observe(rgb, depth, station.camera_model(),

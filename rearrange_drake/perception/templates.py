@@ -153,7 +153,64 @@ def estimate_yaw(template: Template, symmetry: str, xy: np.ndarray, h: np.ndarra
                 best_yaw, best_cost = centre + d, cost
     origin, cost = fit_pose(template, full_xy, full_h, best_yaw)
     origin, cost = _robust_origin(template, full_xy, full_h, best_yaw, origin, cost)
+    if roundish:
+        refined = round_body_yaw(template, full_xy, full_h, best_yaw, origin)
+        if refined is not None:
+            best_yaw = refined
+            origin, cost = fit_pose(template, full_xy, full_h, best_yaw)
+            origin, cost = _robust_origin(template, full_xy, full_h, best_yaw, origin, cost)
     return best_yaw % (2 * math.pi), origin, cost
+
+
+PROTRUSION_MARGIN = 0.008  # m beyond a round body's radius: points there stick out of it (the
+# side wall, seen at a grazing angle, deprojects a few millimetres out)
+PROTRUSION_WINDOW = math.radians(45.0)  # around the height match's direction of it
+MIN_PROTRUSION_POINTS = 8
+TOP_FACE_BAND = 0.005  # m around the protruding part's top height
+
+
+def round_body_yaw(template: Template, xy: np.ndarray, h: np.ndarray, yaw: float,
+                   origin) -> float | None:
+    """A round body with something sticking out (a cup and its handle) has its yaw in the
+    direction of what sticks out, seen from the body's centre: the mean of those points, in
+    the world and in the template, is precise to a fraction of a pixel where matching heights
+    leaves a plateau degrees wide (a cup within 0.02 rad needs better). None for a class
+    without a cylindrical body, or too few points outside it."""
+    cls = load_catalogue()[template.label]
+    body = next((p for p in cls.parts if p.role == "body" and p.shape == "cylinder"), None)
+    if body is None:
+        return None
+    reach = body.size[0] + PROTRUSION_MARGIN
+    ny, nx = template.heights.shape
+    gx = template.origin[0] + RESOLUTION * np.arange(nx)
+    gy = template.origin[1] + RESOLUTION * np.arange(ny)
+    heights = template.heights.ravel()
+    cells = np.column_stack([c.ravel() for c in np.meshgrid(gx, gy)])
+    out = (heights > 0) & (np.linalg.norm(cells - body.xyz[:2], axis=1) > reach)
+    if not out.any():
+        return None
+    own = math.atan2(*(cells[out] - body.xyz[:2]).mean(axis=0)[::-1])  # in the object frame
+    top = float(heights[out].max())  # only its top face: its side faces, seen at an angle,
+    # deproject onto one edge and pull the mean sideways
+    # The body's centre: the mean of its top face (a disc, the highest part, never hidden),
+    # not the box of all points (a millimetre off there is 0.02 rad at the handle).
+    centre = np.asarray(origin, float) + rotation_2d(yaw) @ np.asarray(body.xyz[:2], float)
+    body_top = body.xyz[2] + body.size[1] / 2
+    disc = (np.abs(h - body_top) <= TOP_FACE_BAND) & \
+        (np.linalg.norm(xy - centre, axis=1) <= body.size[0])
+    if disc.sum() >= MIN_PROTRUSION_POINTS:
+        centre = xy[disc].mean(axis=0)
+    for _ in range(2):  # the window follows the yaw
+        d = xy - centre
+        towards = yaw + own
+        off = np.abs(np.remainder(np.arctan2(d[:, 1], d[:, 0]) - towards + math.pi,
+                                  2 * math.pi) - math.pi)
+        far = d[(np.linalg.norm(d, axis=1) > reach) & (off <= PROTRUSION_WINDOW)
+                & (np.abs(h - top) <= TOP_FACE_BAND)]
+        if len(far) < MIN_PROTRUSION_POINTS:
+            return None
+        yaw = math.atan2(*far.mean(axis=0)[::-1]) - own
+    return yaw
 
 
 def _robust_origin(template, xy, h, yaw, origin, cost, slack: float = 0.003):

@@ -29,7 +29,7 @@ TURN_LIFT = 0.03  # m: an object turned where it stands is lifted only this much
 # footprint is checked clear; a folded arm near its base may not reach CARRY there)
 PLACE_CLEARANCE = 0.002  # released this much above where it was picked from the table
 SPEED = 0.18  # m/s of the fingertips
-TURN_RATE = 2.0  # rad/s
+TURN_RATE = 1.0  # rad/s
 MIN_SEGMENT = 0.4  # s
 MIN_JERK_PEAK = 1.875  # peak over mean speed of a minimum-jerk profile
 SET_DOWN_HEIGHT = 0.02  # m: descents slow down this high above the grasp and the release
