@@ -84,6 +84,21 @@ def _visible_points(arm: ArmModel, q, camera, table_half) -> int:
     return seen
 
 
+def make_diff_ik(arm: ArmModel) -> DifferentialInverseKinematicsIntegrator:
+    """Drake's differential IK for an arm's grasp frame: its working joint limits, a share of
+    its rated joint speeds, and no joint centering: TIAGo's top-down postures lie against the
+    limits of its shoulder and wrist, and pulled in the null space towards a fixed posture it
+    drove joints into them until it stuck (36 times in one run, 13 cm off its command); with
+    none it keeps to the branch the move was planned on."""
+    params = DifferentialInverseKinematicsParameters(arm.plant.num_positions(),
+                                                     arm.plant.num_velocities())
+    params.set_joint_position_limits((arm.lower, arm.upper))
+    v_max = VELOCITY_SHARE * arm.plant.GetVelocityUpperLimits()
+    params.set_joint_velocity_limits((-v_max, v_max))
+    return DifferentialInverseKinematicsIntegrator(
+        arm.plant, arm.plant.world_frame(), arm.grasp_frame, DIFF_IK_PERIOD, params)
+
+
 def park_candidates(arm: ArmModel, camera) -> list[RigidTransform]:
     """Gripper poses beside the arm's base that the camera does not see and the arm can reach
     (IK-checked, bounded): LfdTrajectorySource picks among them at each park, from where the
@@ -160,16 +175,7 @@ def add_rearrangement(builder, station: Station, scenario=None,
     diff_ik = {}
     for name, arm in arms.items():
         n = arm.plant.num_positions()
-        params = DifferentialInverseKinematicsParameters(n, arm.plant.num_velocities())
-        params.set_joint_position_limits((arm.lower, arm.upper))
-        v_max = VELOCITY_SHARE * arm.plant.GetVelocityUpperLimits()
-        params.set_joint_velocity_limits((-v_max, v_max))
-        # No joint centering: TIAGo's top-down postures lie against the limits of its shoulder
-        # and wrist, and pulled in the null space towards a fixed posture it drove joints into
-        # them until it stuck (36 times in one run, 13 cm off its command); with none it keeps
-        # to the branch the move was planned on.
-        ik = builder.AddSystem(DifferentialInverseKinematicsIntegrator(
-            arm.plant, arm.plant.world_frame(), arm.grasp_frame, DIFF_IK_PERIOD, params))
+        ik = builder.AddSystem(make_diff_ik(arm))
         ik.set_name(f"{name}.diff_ik")
         builder.Connect(source.GetOutputPort(f"{name}.X_WG_desired"),
                         ik.GetInputPort("X_AE_desired"))

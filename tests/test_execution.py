@@ -261,3 +261,75 @@ def test_ik_branches_are_distinct_solutions_of_the_same_pose(ur3):
     for k, q in enumerate(branches):
         np.testing.assert_allclose(ur3.grasp_pose(q).translation(), pose.translation(), atol=2e-4)
         assert all(np.max(np.abs(q - other)) > 1.0 for other in branches[:k])
+
+
+def test_jaws_open_narrower_beside_a_neighbour():
+    from rearrange_drake.geometry import obb_corners, obbs_overlap
+    from rearrange_drake.models import load_catalogue
+    from rearrange_drake.planning.motion import (FINGER_CLEARANCE, JAW_MARGIN, RELEASE_MARGIN,
+                                                 finger_footprints, jaw_opening)
+    width = load_catalogue()["fork"].grasp.width
+    fork = (0.0, 0.0, 0.0)  # along x: the jaws close along y
+    assert jaw_opening("fork", fork) == pytest.approx(width + JAW_MARGIN)
+    # A knife laid parallel 4.5 cm away (a tidy row of cutlery): the fingers keep clear of it.
+    knife = obb_corners([-0.03, 0.045], load_catalogue()["knife"].footprint(), 0.0)
+    opening = jaw_opening("fork", fork, [knife])
+    assert width + RELEASE_MARGIN <= opening < width + JAW_MARGIN
+    assert not any(obbs_overlap(f, knife, FINGER_CLEARANCE)
+                   for f in finger_footprints("fork", fork, opening))
+    # Too close for any finger room: the narrowest opening that still lets go.
+    touching = obb_corners([-0.03, 0.02], load_catalogue()["knife"].footprint(), 0.0)
+    assert jaw_opening("fork", fork, [touching]) == pytest.approx(width + RELEASE_MARGIN)
+
+
+def test_a_plan_narrows_the_jaws_beside_what_stands_there_when_the_move_starts(ur3):
+    from rearrange_drake.planning.motion import JAW_MARGIN
+    objects = [_obj(0, "fork", (0.0, -0.15), 0.0), _obj(1, "fork", (0.0, -0.11), 0.0),
+               _obj(2, "knife", (0.15, -0.25), 0.0)]
+    slots = [GoalSlot("fork", (-0.1, -0.2), 0.0), GoalSlot("fork", (0.0, -0.11), 0.0),
+             GoalSlot("knife", (0.2, -0.15), 0.0)]
+    obs, goal = _scene(objects, slots, [0, 1, 2])
+    plan = make_plan(obs, goal, Reach([ur3]))
+    by_object = {m.object_index: m for m in plan.moves}
+    assert by_object[0].opening < 0.02 + JAW_MARGIN  # its twin lies 4 cm beside it
+    assert by_object[2].opening == pytest.approx(0.02 + JAW_MARGIN)  # room all round
+
+
+def test_tiagos_differential_ik_follows_a_move_near_its_joint_limits():
+    """A banana turned 2.2 rad and carried towards TIAGo's base: its top-down postures lie
+    against the limits of shoulder and wrist. Kinematically (no physics), differential IK must
+    follow the whole schedule from the posture it was planned on."""
+    from pydrake.common.value import AbstractValue
+    from pydrake.math import RigidTransform
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder, LeafSystem
+    from rearrange_drake.rearrangement import make_diff_ik
+
+    robot = RobotSpec(kind="tiago", name="tiago", base_xyz=[0.0, 0.62, 0.0], base_yaw_deg=-90)
+    tiago = make_arm_model("tiago", "tiago", base_pose(robot))
+    move = Move(0, "banana", "tiago", (0.2, 0.04, 0.349), (0.11, 0.095, 4.707), False)
+    s = schedule_move(move, tiago, 0.0, tiago.home)
+    assert s is not None
+    poses = s.pose_trajectory()
+
+    class Command(LeafSystem):
+        def __init__(self):
+            super().__init__()
+            self.DeclareAbstractOutputPort(
+                "X", lambda: AbstractValue.Make(RigidTransform()),
+                lambda c, o: o.set_value(poses.GetPose(min(c.get_time(), s.end))))
+
+    builder = DiagramBuilder()
+    ik = builder.AddSystem(make_diff_ik(tiago))
+    command = builder.AddSystem(Command())
+    builder.Connect(command.get_output_port(), ik.GetInputPort("X_AE_desired"))
+    simulator = Simulator(builder.Build())
+    ik_context = ik.GetMyMutableContextFromRoot(simulator.get_mutable_context())
+    ik.SetPositions(ik_context, s.q_above)
+    worst = 0.0
+    for t in np.arange(0.1, s.end, 0.1):
+        simulator.AdvanceTo(t)
+        q = ik.GetOutputPort("joint_positions").Eval(ik_context)
+        error = tiago.grasp_pose(q).translation() - poses.GetPose(t).translation()
+        worst = max(worst, float(np.linalg.norm(error)))
+    assert worst < 0.005, f"differential IK fell {worst * 1000:.1f} mm behind its command"

@@ -326,8 +326,7 @@ class LfdTrajectorySource(LeafSystem):
         every arm (to look again) once nothing is running and nothing more may start."""
         ex = self._hold_back(ex, t, context)
         ex = self._check_grasps(ex, t, context)
-        if any(t > b.t_end for b in ex.busy):
-            ex = dc.replace(ex, busy=still_busy(ex.busy, t))
+        ex = dc.replace(ex, busy=still_busy(ex.busy, t))
         if not ex.failed and ex.queue:
             with self._timer.stage("trajectories"):
                 ex = self._start_moves(ex, t, context)
