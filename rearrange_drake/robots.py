@@ -60,7 +60,9 @@ TIAGO = ArmKind(
     kd=(2.0e3, 40.0, 40.0, 20.0, 20.0, 5.0, 5.0, 3.0),
     gripper_rpy=(0.0, math.pi / 2, 0.0),
     shoulder_xyz=(0.093, 0.014, 0.8875),
-    reach=(0.30, 0.60),
+    # Measured with the planner's IK (top-down, any of two yaws, torso in its working range):
+    # below 0.35 m from the shoulder 3 of 11 table points reach, 0.40-0.70 m all but 2 of 130.
+    reach=(0.38, 0.65),
     # The torso stays up: lowered below about 0.1 m, the shoulder's link (arm_2) comes down
     # onto the top of a 0.75 m table when the arm reaches across it.
     working_limits=(("torso_lift_joint", 0.06, 0.35),),

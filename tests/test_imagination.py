@@ -91,6 +91,11 @@ def test_selection_prefers_exact_then_fewest_extras_then_tidiness():
     # An exact scene out of reach loses to a reachable approximate one.
     judged = [_judged(0, "exact", 0, 0.9, reachable=False), _judged(1, "approx", 1, 0.5)]
     assert select(judged).record.index == 1
+    # None reachable: still a goal (the planner reports what no arm can do, does the rest).
+    judged = [_judged(0, "approx", 1, 0.9, reachable=False),
+              _judged(1, "exact", 0, 0.5, reachable=False),
+              _judged(2, "exact", 0, 0.7, reachable=False)]
+    assert select(judged).record.index == 2
 
 
 def test_selection_prefers_candidates_whose_moves_an_arm_can_do():

@@ -134,7 +134,8 @@ def judge(index: int, candidate: Candidate, observed, camera: CameraModel, segme
 
 def select(judged: list[Judged], doable=None) -> Judged | None:
     """Exact first, then approx by fewest extras (a bounded loop over 1..max_extra); among a
-    tier, reachable candidates before unreachable ones, then the tidiest.
+    tier, reachable candidates before unreachable ones, then the tidiest; unreachable ones
+    only when no candidate is reachable.
 
     doable(label, pick, place) -> bool, when given, is the exact (and slower) test that an arm
     can carry the object there: the candidates are tried in the order above and the first whose
@@ -164,6 +165,10 @@ def _in_preference_order(judged: list[Judged]) -> list[Judged]:
 
 
 def _preferred(judged: list[Judged]) -> Judged | None:
+    """The tidiest reachable candidate of the first tier that has one; when no candidate is
+    reachable (some object's goal lies beyond the arm that reaches the object), the tidiest of
+    the first tier: the planner reports what no arm can do and does the rest, where no goal
+    at all left the whole table as it was."""
     tiers = [[j for j in judged if j.record.category == "exact"]]
     extras = sorted({j.record.extra for j in judged if j.record.category == "approx"})
     tiers += [[j for j in judged if j.record.category == "approx" and j.record.extra == e]
@@ -172,6 +177,9 @@ def _preferred(judged: list[Judged]) -> Judged | None:
         reachable = [j for j in tier if j.record.reachable]
         if reachable:
             return max(reachable, key=lambda j: j.record.tidiness)
+    for tier in tiers:
+        if tier:
+            return max(tier, key=lambda j: j.record.tidiness)
     return None
 
 
