@@ -212,8 +212,6 @@ def imagine_goal(observation: SceneObservation, imaginer, segmenter, spec, rng,
     if best is None:
         if all(c.intended == [] for c in candidates):
             reason = "no tidy layout of these objects fits the table within the arms' reach"
-        elif any(j.record.category != "invalid" for j in judged):
-            reason = "no imagined scene holds every observed object within reach"
         else:
             reason = "no imagined scene holds every observed object"
         return GoalScene((), (-1,) * len(labels), observation.capture_id, prompts[0],
