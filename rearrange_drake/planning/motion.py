@@ -303,6 +303,15 @@ def _carry_phases(progress: np.ndarray, duration: float) -> np.ndarray:
     return duration * tau / tau[-1]
 
 
+def _descend(keys: list, times: list, near: RigidTransform, end: RigidTransform) -> None:
+    """Appends a descent from the last key to `end` through `near` (SET_DOWN_HEIGHT above
+    it), the last part SET_DOWN_SLOWDOWN times slower."""
+    times.append(times[-1] + _duration(keys[-1], near))
+    keys.append(near)
+    times.append(times[-1] + SET_DOWN_SLOWDOWN * _duration(near, end))
+    keys.append(end)
+
+
 def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
     """The move's pose and jaw schedule, starting above the pick at time t0 (the arm gets
     there in joint space first: see systems.lfd_source), or None if IK fails."""
@@ -316,10 +325,8 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
     # Down to the grasp, the last centimetres slowly (as at the set-down): an arm that comes
     # in fast lags its command, and jaws closing while the fingertips still descend drag a
     # flat object's sides down and tip it in the grasp.
-    above, near_pick = up(pick_xy, APPROACH, r_pick), up(pick_xy, SET_DOWN_HEIGHT, r_pick)
-    keys = [above, near_pick, up(pick_xy, 0.0, r_pick)]
-    times = [t0, t0 + _duration(above, near_pick)]
-    times.append(times[-1] + SET_DOWN_SLOWDOWN * _duration(near_pick, keys[-1]))
+    keys, times = [up(pick_xy, APPROACH, r_pick)], [t0]
+    _descend(keys, times, up(pick_xy, SET_DOWN_HEIGHT, r_pick), up(pick_xy, 0.0, r_pick))
     t_close = times[-1]
     keys.append(keys[-1])
     times.append(t_close + GRIP_TIME)
@@ -336,12 +343,8 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
         keys.append(up(xy, carry, top_down_rotation(a + float(u) * turn)))
         times.append(t_carry + tau)
     place = up(place_xy, PLACE_CLEARANCE, r_place)
-    near = up(place_xy, PLACE_CLEARANCE + SET_DOWN_HEIGHT, r_place)
-    keys.append(near)
-    times.append(times[-1] + _duration(keys[-2], near))
-    keys.append(place)
     # The last centimetres slowly: a long object swinging in the jaws settles before it touches.
-    times.append(times[-1] + SET_DOWN_SLOWDOWN * _duration(near, place))
+    _descend(keys, times, up(place_xy, PLACE_CLEARANCE + SET_DOWN_HEIGHT, r_place), place)
     t_open = times[-1]
     keys.append(place)
     times.append(t_open + GRIP_TIME)
