@@ -169,6 +169,30 @@ MIN_PROTRUSION_POINTS = 8
 TOP_FACE_BAND = 0.005  # m around the protruding part's top height
 
 
+@functools.cache
+def _protrusion(label: str):
+    """(cylindrical body part, direction of what sticks out of it in the object frame, that
+    part's top height) from the class's template, or None: no such body, nothing outside it."""
+    cls = load_catalogue()[label]
+    body = next((p for p in cls.parts if p.role == "body" and p.shape == "cylinder"), None)
+    if body is None:
+        return None
+    template = templates()[label]
+    ny, nx = template.heights.shape
+    gx = template.origin[0] + RESOLUTION * np.arange(nx)
+    gy = template.origin[1] + RESOLUTION * np.arange(ny)
+    heights = template.heights.ravel()
+    cells = np.column_stack([c.ravel() for c in np.meshgrid(gx, gy)])
+    out = (heights > 0) & \
+        (np.linalg.norm(cells - body.xyz[:2], axis=1) > body.size[0] + PROTRUSION_MARGIN)
+    if not out.any():
+        return None
+    own = math.atan2(*(cells[out] - body.xyz[:2]).mean(axis=0)[::-1])
+    # Only its top face counts: its side faces, seen at an angle, deproject onto one edge and
+    # pull the mean sideways.
+    return body, own, float(heights[out].max())
+
+
 def round_body_yaw(template: Template, xy: np.ndarray, h: np.ndarray, yaw: float,
                    origin) -> float | None:
     """A round body with something sticking out (a cup and its handle) has its yaw in the
@@ -176,22 +200,11 @@ def round_body_yaw(template: Template, xy: np.ndarray, h: np.ndarray, yaw: float
     the world and in the template, is precise to a fraction of a pixel where matching heights
     leaves a plateau degrees wide (a cup within 0.02 rad needs better). None for a class
     without a cylindrical body, or too few points outside it."""
-    cls = load_catalogue()[template.label]
-    body = next((p for p in cls.parts if p.role == "body" and p.shape == "cylinder"), None)
-    if body is None:
+    protrusion = _protrusion(template.label)
+    if protrusion is None:
         return None
+    body, own, top = protrusion
     reach = body.size[0] + PROTRUSION_MARGIN
-    ny, nx = template.heights.shape
-    gx = template.origin[0] + RESOLUTION * np.arange(nx)
-    gy = template.origin[1] + RESOLUTION * np.arange(ny)
-    heights = template.heights.ravel()
-    cells = np.column_stack([c.ravel() for c in np.meshgrid(gx, gy)])
-    out = (heights > 0) & (np.linalg.norm(cells - body.xyz[:2], axis=1) > reach)
-    if not out.any():
-        return None
-    own = math.atan2(*(cells[out] - body.xyz[:2]).mean(axis=0)[::-1])  # in the object frame
-    top = float(heights[out].max())  # only its top face: its side faces, seen at an angle,
-    # deproject onto one edge and pull the mean sideways
     # The body's centre: the mean of its top face (a disc, the highest part, never hidden),
     # not the box of all points (a millimetre off there is 0.02 rad at the handle).
     centre = np.asarray(origin, float) + rotation_2d(yaw) @ np.asarray(body.xyz[:2], float)
