@@ -18,9 +18,17 @@ from rearrange_drake.scenario import RobotSpec
 UR3 = RobotSpec(kind="ur3", name="ur3", base_xyz=[0.0, -0.42, 0.75], base_yaw_deg=90)
 
 
+TIAGO = RobotSpec(kind="tiago", name="tiago", base_xyz=[0.0, 0.62, 0.0], base_yaw_deg=-90)
+
+
 @pytest.fixture(scope="module")
 def ur3():
     return make_arm_model("ur3", "ur3", base_pose(UR3))
+
+
+@pytest.fixture(scope="module")
+def tiago():
+    return make_arm_model("tiago", "tiago", base_pose(TIAGO))
 
 
 def _obj(k, label, xy, yaw):
@@ -178,7 +186,7 @@ def test_a_turn_too_large_for_one_grasp_is_split_by_turning_in_place_first():
     assert regrasp_yaw(_TurnLimitedReach(0.3), "fork", start, goal, []) is None
 
 
-def test_a_transit_stays_high_where_the_arm_changes_its_branch():
+def test_a_transit_stays_high_where_the_arm_changes_its_branch(tiago):
     # TIAGo going from above a placed apple to above the next pick: the two IK solutions lie on
     # different branches. Interpolated directly in joints the fingertips swept 7 cm down,
     # through an orange; risen first (IK chains on each branch), the branch change happens
@@ -186,8 +194,6 @@ def test_a_transit_stays_high_where_the_arm_changes_its_branch():
     from rearrange_drake.planning.arm_model import solve_top_down
     from rearrange_drake.planning.motion import TRANSIT_HEIGHT, transit_waypoints
     from rearrange_drake.systems.lfd_source import _transit
-    robot = RobotSpec(kind="tiago", name="tiago", base_xyz=[0.0, 0.62, 0.0], base_yaw_deg=-90)
-    tiago = make_arm_model("tiago", "tiago", base_pose(robot))
     q_from = solve_top_down(tiago, [-0.124, 0.014, 0.85], 0.3, tiago.home)
     q_to = solve_top_down(tiago, [-0.11, 0.13, 0.884], 1.2, tiago.home)
     assert np.max(np.abs(q_to - q_from)) > 2.0  # a branch change
@@ -237,11 +243,9 @@ def test_a_move_held_at_its_end_stays_busy_until_its_arm_arrives(ur3):
     assert still_busy(busy, t + 0.02) == ()
 
 
-def test_tiago_keeps_its_shoulder_off_the_table():
+def test_tiago_keeps_its_shoulder_off_the_table(tiago):
     from rearrange_drake.planning.arm_model import solve_top_down
     from rearrange_drake.planning.motion import ARM_TABLE_CLEARANCE
-    robot = RobotSpec(kind="tiago", name="tiago", base_xyz=[0.0, 0.62, 0.0], base_yaw_deg=-90)
-    tiago = make_arm_model("tiago", "tiago", base_pose(robot))
     # Reaching across the table to its near right, IK used to drop the torso to its limit and
     # the shoulder's link lay on the table top (it held the arm up 7 mm short of a set-down).
     q = solve_top_down(tiago, [0.286, 0.01, TABLE_HEIGHT + 0.005], 0.0, tiago.home)
@@ -295,7 +299,7 @@ def test_a_plan_narrows_the_jaws_beside_what_stands_there_when_the_move_starts(u
     assert by_object[2].opening == pytest.approx(0.02 + JAW_MARGIN)  # room all round
 
 
-def test_tiagos_differential_ik_follows_a_move_near_its_joint_limits():
+def test_tiagos_differential_ik_follows_a_move_near_its_joint_limits(tiago):
     """A banana turned 2.2 rad and carried towards TIAGo's base: its top-down postures lie
     against the limits of shoulder and wrist. Kinematically (no physics), differential IK must
     follow the whole schedule from the posture it was planned on."""
@@ -305,8 +309,6 @@ def test_tiagos_differential_ik_follows_a_move_near_its_joint_limits():
     from pydrake.systems.framework import DiagramBuilder, LeafSystem
     from rearrange_drake.rearrangement import make_diff_ik
 
-    robot = RobotSpec(kind="tiago", name="tiago", base_xyz=[0.0, 0.62, 0.0], base_yaw_deg=-90)
-    tiago = make_arm_model("tiago", "tiago", base_pose(robot))
     move = Move(0, "banana", "tiago", (0.2, 0.04, 0.349), (0.11, 0.095, 4.707), False)
     s = schedule_move(move, tiago, 0.0, tiago.home)
     assert s is not None
