@@ -335,3 +335,32 @@ def test_tiagos_differential_ik_follows_a_move_near_its_joint_limits(tiago):
         error = tiago.grasp_pose(q).translation() - poses.GetPose(t).translation()
         worst = max(worst, float(np.linalg.norm(error)))
     assert worst < 0.005, f"differential IK fell {worst * 1000:.1f} mm behind its command"
+
+
+def test_a_carried_object_keeps_clear_of_the_arms_own_links(ur3):
+    from rearrange_drake.planning import motion
+    # A random table's cell phone near the UR3's base, to be turned by -2.7 rad on the way: the
+    # turn the planner used to choose swung the phone's far end into the upper arm, which
+    # knocked it out of the jaws.
+    pick, place = (0.0573, -0.2170, 2.7183), (-0.0551, -0.2619, 6.2824)
+    held = motion.held_box("cell phone")
+    g = motion.plan_move("cell phone", pick, place, ur3, ur3.home)[0]
+    args = (pick[2], place[2], ur3, [*g.pick_xy, g.z], [*g.place_xy, g.z], g.path, ur3.home,
+            motion.APPROACH, g.carry)
+    blind = motion.plan_jaws(*args)  # the check off
+    assert blind is not None
+
+    def worst(jaws):  # the smallest clearance along the carry, at carry height
+        flip = math.remainder(jaws.pick_yaw - pick[2] - math.pi / 2, 2 * math.pi)
+        turn, a = jaws.turn, jaws.pick_yaw
+        q, lowest = jaws.q_above, math.inf
+        for u in np.linspace(0.0, 1.0, 30):
+            xy = [np.interp(u, np.linspace(0, 1, len(g.path)), g.path[:, k]) for k in range(2)]
+            X = motion._top_down(xy, g.z + g.carry, a + u * turn)
+            q = motion.solve_ik(ur3, X, q)
+            lowest = min(lowest, motion.held_clearance(ur3, q, X, held, flip))
+        return lowest
+
+    assert worst(blind) < motion.HELD_CLEARANCE
+    checked = motion.plan_jaws(*args, held)
+    assert checked is None or worst(checked) >= motion.HELD_CLEARANCE

@@ -61,12 +61,15 @@ class ObjectClass:
 
     def footprint(self) -> tuple[float, float]:
         """Extent (x, y) of the footprint's bounding box in the object frame (m)."""
-        xs, ys = [], []
-        for part in self.parts:
-            for cx, cy in _part_corners_xy(part):
-                xs.append(cx)
-                ys.append(cy)
-        return max(xs) - min(xs), max(ys) - min(ys)
+        lo, hi = self.bounds()
+        return hi[0] - lo[0], hi[1] - lo[1]
+
+    def bounds(self) -> tuple[tuple, tuple]:
+        """Corners (lo, hi) of the object's bounding box in its own frame (x, y, z; m), from
+        the table (z = 0) up to its top."""
+        corners = [c for part in self.parts for c in _part_corners_xy(part)]
+        xs, ys = [c[0] for c in corners], [c[1] for c in corners]
+        return (min(xs), min(ys), 0.0), (max(xs), max(ys), self.height())
 
     def height(self) -> float:
         return max(p.xyz[2] + _half_height(p) for p in self.parts)

@@ -30,6 +30,9 @@ class ArmModel:
     X_WB: RigidTransform
     home: np.ndarray
     samples_in_body: dict  # body name -> [points in the body frame] on its collision shapes
+    # body name -> points (n, 3) in the body frame, SURFACE_STEP apart, of the links that move
+    # relative to the grasp frame (what a carried object may run into)
+    surface_in_body: dict
     # Bodies that move with more than the first joint: the ones that can come down on the table
     # (the others are the arm's mount, which may stand on it).
     table_bodies: frozenset
@@ -69,6 +72,18 @@ class ArmModel:
             for p_B in self.samples_in_body.get(body.name(), ()):
                 points.append(X_WB.multiply(p_B))
         return np.array(points)
+
+    def dense_surface(self, q) -> np.ndarray:
+        """World points (n, 3) covering the links in surface_in_body, SURFACE_STEP apart."""
+        context = self._scratch_context()
+        self.plant.SetPositions(context, q)
+        points = [np.zeros((0, 3))]
+        for body_index in self.plant.GetBodyIndices(self.model):
+            body = self.plant.get_body(body_index)
+            if body.name() in self.surface_in_body:
+                X_WB = self.plant.EvalBodyPoseInWorld(context, body)
+                points.append(X_WB.multiply(self.surface_in_body[body.name()].T).T)
+        return np.vstack(points)
 
     def grasp_pose(self, q) -> RigidTransform:
         context = self._scratch_context()
@@ -113,8 +128,12 @@ def make_arm_model(name: str, kind: ArmKind | str, X_WB: RigidTransform,
     home = np.asarray(home if home is not None and len(home) else kind.home, float)
     moving = plant.GetBodiesKinematicallyAffectedBy(
         [plant.GetJointByName(j, model).index() for j in kind.joints[1:]])
+    # The links welded to the gripper mount keep one place around what it holds: not checked.
+    with_grasp = {b.name() for b in plant.GetBodiesWeldedTo(grasp.body())}
+    surfaces = {b: p for b, p in _cylinder_surfaces(plant, scene_graph, model).items()
+                if b not in with_grasp}
     return ArmModel(name, kind, plant, model, grasp, X_WB, home,
-                    _cylinder_samples(plant, scene_graph, model),
+                    _cylinder_samples(plant, scene_graph, model), surfaces,
                     frozenset(plant.get_body(b).name() for b in moving),
                     _working_limits(plant, model, kind))
 
@@ -129,23 +148,51 @@ def _working_limits(plant, model, kind: ArmKind) -> tuple[np.ndarray, np.ndarray
     return lower, upper
 
 
-def _cylinder_samples(plant, scene_graph, model) -> dict:
+def _cylinders(plant, scene_graph, model):
+    """(body name, X_BG, radius, half length) of each collision shape of the arm's bodies (a
+    shape other than a cylinder counts as a point at its origin)."""
     from pydrake.geometry import Cylinder
     inspector = scene_graph.model_inspector()
-    out = {}
     for body_index in plant.GetBodyIndices(model):
         body = plant.get_body(body_index)
-        pts = []
         for gid in plant.GetCollisionGeometriesForBody(body):
             shape = inspector.GetShape(gid)
-            X_BG = inspector.GetPoseInFrame(gid)
-            half = shape.length() / 2 if isinstance(shape, Cylinder) else 0.0
-            r = shape.radius() if isinstance(shape, Cylinder) else 0.0
-            for z in (-half, 0.0, half):  # the axis and 8 points around the rim
-                pts.append(X_BG.multiply(np.array([0.0, 0.0, z])))
-                for a in np.arange(8) * np.pi / 4:
-                    pts.append(X_BG.multiply(np.array([r * np.cos(a), r * np.sin(a), z])))
-        out[body.name()] = pts
+            cylinder = isinstance(shape, Cylinder)
+            yield (body.name(), inspector.GetPoseInFrame(gid),
+                   shape.radius() if cylinder else 0.0, shape.length() / 2 if cylinder else 0.0)
+
+
+SURFACE_STEP = 0.01  # m between the dense surface points of a link (distance checks)
+
+
+def _cylinder_surfaces(plant, scene_graph, model) -> dict:
+    """body name -> points (n, 3) in the body frame covering its collision cylinders' sides
+    and end caps, at most about SURFACE_STEP apart: whatever comes into a link comes within
+    SURFACE_STEP of one of them."""
+    out = {}
+    for name, X_BG, r, half in _cylinders(plant, scene_graph, model):
+        rings = np.linspace(-half, half, max(1, math.ceil(2 * half / SURFACE_STEP)) + 1)
+        points = [[0.0, 0.0, z] for z in rings]
+        for rho in np.linspace(0.0, r, max(1, math.ceil(r / SURFACE_STEP)) + 1)[1:]:
+            around = np.linspace(0.0, 2 * math.pi, max(3, math.ceil(2 * math.pi * rho
+                                                                    / SURFACE_STEP)),
+                                 endpoint=False)
+            ring = [[rho * math.cos(a), rho * math.sin(a)] for a in around]
+            heights = rings if rho == r else (-half, half)  # the side, or the caps inside it
+            points += [[x, y, z] for z in heights for x, y in ring]
+        p = X_BG.multiply(np.array(points, float).T).T
+        out[name] = np.vstack([out[name], p]) if name in out else p
+    return out
+
+
+def _cylinder_samples(plant, scene_graph, model) -> dict:
+    out = {}
+    for name, X_BG, r, half in _cylinders(plant, scene_graph, model):
+        pts = out.setdefault(name, [])
+        for z in (-half, 0.0, half):  # the axis and 8 points around the rim
+            pts.append(X_BG.multiply(np.array([0.0, 0.0, z])))
+            for a in np.arange(8) * np.pi / 4:
+                pts.append(X_BG.multiply(np.array([r * np.cos(a), r * np.sin(a), z])))
     return out
 
 

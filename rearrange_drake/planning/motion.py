@@ -86,21 +86,53 @@ class JawPlan:
 
 
 ARM_TABLE_CLEARANCE = 0.01  # m: the arm's links (not the gripper) stay this far above the top
+HELD_CLEARANCE = 0.01  # m: and this far from the box of the object they carry
 MAX_BRANCHES = 3  # IK branches above the pick tried per jaw direction (the seed's first)
 MAX_JOINT_STEP = 1.0  # rad between checked poses at most CHECK_STEP apart: more is a branch change
 CHECK_STEP = 0.03  # m (and CHECK_TURN rad) between the poses checked along a move
 CHECK_TURN = 0.3
 
 
+@dc.dataclass(frozen=True)
+class HeldBox:
+    """A carried object's bounding box (corners lo, hi in its own frame O, z up from the
+    table) and the grasp frame's place in O (the fingertip centre, jaws closing along O's y)."""
+    lo: np.ndarray
+    hi: np.ndarray
+    grasp_xyz: np.ndarray
+
+    def X_GO(self, flip: float) -> RigidTransform:
+        """Pose of the object in the grasp frame, for jaws at the object's yaw + pi/2 + flip."""
+        return RigidTransform(top_down_rotation(math.pi / 2 + flip), self.grasp_xyz).inverse()
+
+
+def held_box(label: str) -> HeldBox:
+    cls = load_catalogue()[label]
+    lo, hi = cls.bounds()
+    return HeldBox(np.array(lo), np.array(hi), np.array([*cls.grasp.xy, fingertip_height(cls)]))
+
+
+def held_clearance(arm, q, X_WG: RigidTransform, held: HeldBox, flip: float) -> float:
+    """Distance from the arm's links at q to the box of an object held with the grasp frame at
+    X_WG (link surface points to the box; inf without links)."""
+    X_OW = (X_WG @ held.X_GO(flip)).inverse()
+    p = X_OW.multiply(arm.dense_surface(q).T).T
+    if not len(p):
+        return math.inf
+    outside = np.maximum(np.maximum(held.lo - p, p - held.hi), 0.0)
+    return float(np.min(np.linalg.norm(outside, axis=1)))
+
+
 def plan_jaws(pick_yaw: float, place_yaw: float, arm, pick_xyz, place_xyz, path_xy, q_seed,
-              approach: float, carry: float) -> JawPlan | None:
+              approach: float, carry: float, held: HeldBox | None = None) -> JawPlan | None:
     """Jaw directions and turn the arm can follow from pick to place without a joint running
     into its limit, or None.
 
     The jaws are symmetric (two closing directions at the pick) and the object's yaw change can
     be made turning either way round (turn or turn - 2 pi sign(turn)). For each of the four, IK
     is solved along the move (down to the grasp, up to carry height, along the carry, down to
-    the place) at poses CHECK_STEP apart, each seeded from the one before, from up to
+    the place) at poses CHECK_STEP apart, each seeded from the one before (with `held`, the
+    object's box kept HELD_CLEARANCE from the arm's own links from the grasp on), from up to
     MAX_BRANCHES IK solutions above the pick (the seed's branch first: a turn one elbow or
     wrist configuration cannot make, another often can); the first option with no joint jump
     over MAX_JOINT_STEP wins. Differential IK then tracks on that branch (a
@@ -117,6 +149,7 @@ def plan_jaws(pick_yaw: float, place_yaw: float, arm, pick_xyz, place_xyz, path_
         options = []  # (turn, the poses checked along the move), independent of the branch
         for turn in turns:
             poses = _vertical(pick_xyz, z + approach, z, a)
+            held_from = len(poses) - 1  # the grasp on
             poses += _vertical(pick_xyz, z, z + carry, a)
             n = max(2, math.ceil(max(length / CHECK_STEP, abs(turn) / CHECK_TURN)))
             for u in np.linspace(0.0, 1.0, n + 1)[1:]:
@@ -124,11 +157,12 @@ def plan_jaws(pick_yaw: float, place_yaw: float, arm, pick_xyz, place_xyz, path_
                 poses.append(_top_down(xy, z + carry, a + u * turn))
             poses += _vertical(place_xyz, z + carry, z, a + turn)
             options.append((turn, poses))
+        carried = (held, flip, held_from) if held is not None else None
         branches = ik_branches(arm, _top_down(pick_xyz, z + approach, a), q_seed, MAX_JOINT_STEP)
         # Lazily: a later branch is solved only when the ones before fail.
         for q_above in itertools.islice(branches, MAX_BRANCHES):
             for turn, poses in options:
-                if _follows(arm, poses, q_above):
+                if _follows(arm, poses, q_above, carried):
                     return JawPlan(a, turn, q_above)
     return None
 
@@ -154,7 +188,7 @@ def plan_move(label: str, pick, place, arm, q_seed) -> tuple[MoveGeometry, JawPl
     g = MoveGeometry(pick_xy, place_xy, z, lfd_path(pick_xy, place_xy),
                      carry_height(pick_xy, place_xy))
     jaws = plan_jaws(pick[2], place[2], arm, [*pick_xy, z], [*place_xy, z], g.path, q_seed,
-                     APPROACH, g.carry)
+                     APPROACH, g.carry, held_box(label))
     return g, jaws
 
 
@@ -226,14 +260,18 @@ def _risen(arm, q, z: float) -> np.ndarray:
     return q
 
 
-def _follows(arm, poses, q_start) -> bool:
+def _follows(arm, poses, q_start, carried=None) -> bool:
     """Whether IK finds every pose in turn, each close (in joints) to the one before, with
-    the arm clear of the table top."""
+    the arm clear of the table top and, with carried = (held box, flip, index of the first
+    pose it is held at), clear of the object it holds."""
     q = q_start
-    for pose in poses:  # bounded by the poses
+    for k, pose in enumerate(poses):  # bounded by the poses
         q_next = solve_ik(arm, pose, q)
         if (q_next is None or np.max(np.abs(q_next - q)) > MAX_JOINT_STEP
                 or arm.table_clearance(q_next) < ARM_TABLE_CLEARANCE):
+            return False
+        if (carried is not None and k >= carried[2]
+                and held_clearance(arm, q_next, pose, carried[0], carried[1]) < HELD_CLEARANCE):
             return False
         q = q_next
     return True
