@@ -364,3 +364,34 @@ def test_a_carried_object_keeps_clear_of_the_arms_own_links(ur3):
     assert worst(blind) < motion.HELD_CLEARANCE
     checked = motion.plan_jaws(*args, held)
     assert checked is None or worst(checked) >= motion.HELD_CLEARANCE
+
+
+def test_an_object_no_arm_can_carry_to_its_buffer_stays_and_the_others_keep_off_it(
+        ur3, monkeypatch):
+    import rearrange_drake.planning.planner as planner
+    from rearrange_drake.geometry import obb_corners, obbs_overlap
+    from rearrange_drake.models import load_catalogue
+    from rearrange_drake.planning.order import plan_order
+
+    class ForkOnlyToItsGoal(Reach):  # as if a joint limit stopped every other way
+        def carriers(self, label, pick, place):
+            if label == "fork" and math.dist(place[:2], (0.06, -0.18)) > 1e-6:
+                return []
+            return super().carriers(label, pick, place)
+
+    # An order that checks buffer spots for reach only (what the planner's own check, which
+    # the order now makes too, may still miss): the fork's buffer leg comes to the planner.
+    monkeypatch.setattr(planner, "plan_order",
+                        lambda *a, carriable=None, **k: plan_order(*a, **k))
+    objects = [_obj(0, "fork", (-0.06, -0.18), math.pi / 2),
+               _obj(1, "knife", (0.06, -0.18), math.pi / 2)]
+    slots = [GoalSlot("fork", (0.06, -0.18), math.pi / 2),
+             GoalSlot("knife", (-0.06, -0.18), math.pi / 2)]
+    obs, goal = _scene(objects, slots, [0, 1])
+    plan = make_plan(obs, goal, ForkOnlyToItsGoal([ur3]))
+    assert (0, "fork", "no arm can carry it to its buffer spot") in plan.unmovable
+    assert all(m.object_index != 0 for m in plan.moves)
+    fork = obb_corners((-0.06, -0.18), load_catalogue()["fork"].footprint(), math.pi / 2)
+    for m in plan.moves:  # nothing is put down where the fork still stands
+        size = load_catalogue()[m.label].footprint()
+        assert not obbs_overlap(obb_corners(m.place[:2], size, m.place[2]), fork, 0.0)

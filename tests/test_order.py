@@ -58,6 +58,20 @@ def test_two_objects_swapping_places_use_a_buffer():
     assert where == {"a": a.goal, "b": b.goal}
 
 
+def test_a_swap_buffers_the_object_an_arm_can_carry_there():
+    a = Item("a", BOX, (-0.1, 0.0, 0.0), (0.1, 0.0, 0.0))
+    b = Item("b", BOX, (0.1, 0.0, 0.0), (-0.1, 0.0, 0.0))
+    # "a" can only be carried straight to its goal (say a joint limit stops every other turn).
+    carriable = lambda name, frm, to: name != "a" or to == a.goal
+    order = plan_order([a, b], HALF, carriable=carriable)
+    assert not order.unmovable
+    assert [(m.name, m.buffer) for m in order.moves] == [("b", True), ("a", False), ("b", False)]
+    assert all(carriable(m.name, m.frm, m.to) for m in order.moves)
+    # Neither can go anywhere but its goal: reported, not a hang.
+    stuck = plan_order([a, b], HALF, carriable=lambda name, frm, to: to in (a.goal, b.goal))
+    assert set(stuck.unmovable) == {"a", "b"} and not stuck.moves
+
+
 def test_three_way_ring_terminates_with_one_buffer():
     p = [(-0.2, 0.0, 0.0), (0.0, 0.0, 0.0), (0.2, 0.0, 0.0)]
     items = [Item(str(k), BOX, p[k], p[(k + 1) % 3]) for k in range(3)]

@@ -65,9 +65,13 @@ def blocked_by(item: Item, pose, where: dict, sizes: dict) -> list[str]:
 
 
 def plan_order(items, table_half, position_tol: float = 0.005, yaw_tol: float = 0.02,
-               reachable=lambda xy: True, max_passes: int | None = None) -> Order:
+               reachable=lambda xy: True, max_passes: int | None = None,
+               carriable=lambda name, frm, to: True) -> Order:
     """Moves in a collision-free order; see the module docstring. Bounded by max_passes
-    (default 4 n + 4 loop iterations: n commits, n buffer moves, n retries and slack)."""
+    (default 4 n + 4 loop iterations: n commits, n buffer moves, n retries and slack).
+    reachable(xy): whether a buffer spot is within some arm's reach; carriable(name, frm, to):
+    whether an arm can carry the object so (checked for a buffer spot, there and on to the
+    goal)."""
     items = list(items)
     sizes = {i.name: i.size for i in items}
     where = {i.name: i.start for i in items}
@@ -98,7 +102,8 @@ def plan_order(items, table_half, position_tol: float = 0.005, yaw_tol: float = 
         candidates = [n for n in todo if n not in buffered]
         spot = None
         for name in candidates:
-            spot = find_buffer(by_name[name], where, goals, sizes, table_half, reachable)
+            spot = find_buffer(by_name[name], where, goals, sizes, table_half, reachable,
+                               carriable)
             if spot is not None:
                 moves.append(OrderedMove(name, where[name], spot, True))
                 where[name] = spot
@@ -115,11 +120,16 @@ def plan_order(items, table_half, position_tol: float = 0.005, yaw_tol: float = 
     return Order(moves, unmovable, passes)
 
 
+MAX_CARRY_CHECKS = 12  # free buffer spots checked for carrying at most (each costs IK)
+
+
 def find_buffer(item: Item, where: dict, goals: dict, sizes: dict, table_half,
-                reachable) -> tuple[float, float, float] | None:
+                reachable, carriable=lambda name, frm, to: True
+                ) -> tuple[float, float, float] | None:
     """A free spot for `item`: clear of every object where it stands and of every goal, inside
-    the table and reachable; the one nearest its current place (a bounded grid search), with
-    BUFFER_CLEARANCE around it if any spot has, else CLEARANCE."""
+    the table and reachable, and that an arm can carry it to and on to its goal from; the one
+    nearest its current place (a bounded grid search, at most MAX_CARRY_CHECKS free spots
+    checked for carrying), with BUFFER_CLEARANCE around it if any spot has, else CLEARANCE."""
     pose = where[item.name]
     hx, hy = table_half
     xs = np.arange(-hx + BUFFER_GRID, hx, BUFFER_GRID)
@@ -128,6 +138,7 @@ def find_buffer(item: Item, where: dict, goals: dict, sizes: dict, table_half,
                    key=lambda p: math.hypot(p[0] - pose[0], p[1] - pose[1]))
     others = [(_corners(sizes[n], p)) for n, p in where.items() if n != item.name]
     others += [_corners(sizes[n], g) for n, g in goals.items() if n != item.name]
+    checks = 0
     for clearance in (BUFFER_CLEARANCE, CLEARANCE):  # roomy if the table allows
         for x, y in spots:
             for yaw in (pose[2], pose[2] + math.pi / 2):
@@ -136,7 +147,13 @@ def find_buffer(item: Item, where: dict, goals: dict, sizes: dict, table_half,
                     continue
                 if any(obbs_overlap(c, o, clearance) for o in others):
                     continue
-                return (x, y, yaw % (2 * math.pi))
+                spot = (x, y, yaw % (2 * math.pi))
+                if carriable(item.name, pose, spot) and carriable(item.name, spot,
+                                                                  goals[item.name]):
+                    return spot
+                checks += 1
+                if checks >= MAX_CARRY_CHECKS:
+                    return None
     return None
 
 

@@ -116,23 +116,22 @@ def make_plan(observation, goal, reach: Reach, tol: Tolerance = Tolerance()) -> 
                 continue
             turned[item.name] = yaw
         movable.append(item)
-    fixed = [dc.replace(i, goal=i.start) for i in items if i not in movable]
     by_name = {i.name: i for i in items}
     split = frozenset(int(name) for name in turned)  # moved in two legs: last where possible
-    order = plan_order(movable + fixed, half, tol.position, tol.yaw, reach.point_reachable)
-    moves = []
-    for m in order.moves:
-        label = labels[m.name]
-        legs = [(tuple(m.frm), tuple(m.to), m.buffer)]
-        if m.name in turned and not m.buffer and m.frm == by_name[m.name].start:
-            mid = (m.frm[0], m.frm[1], turned.pop(m.name))
-            legs = [(tuple(m.frm), mid, True), (mid, tuple(m.to), False)]
-        for frm, to, buffer in legs:
-            arms = reach.carriers(label, frm, to)
-            if not arms:
-                unmovable.append((int(m.name), label, "no arm can carry it to its buffer spot"))
-                break
-            moves.append(Move(int(m.name), label, _nearest(arms, reach, frm), frm, to, buffer))
+    carriable = lambda name, frm, to: bool(reach.carriers(labels[name], frm, to))
+    stuck: dict[str, str] = {}  # objects left where they stand after all: name -> why
+    for _ in range(len(movable) + 1):  # bounded: each pass leaves one more object standing
+        active = [i for i in movable if i.name not in stuck]
+        fixed = [dc.replace(i, goal=i.start) for i in items if i not in active]
+        order = plan_order(active + fixed, half, tol.position, tol.yaw, reach.point_reachable,
+                           carriable=carriable)
+        moves, failed = _with_arms(order.moves, labels, by_name, turned, reach)
+        if failed is None:
+            break
+        # One of its legs cannot be carried: it stays, and the order is made again around it
+        # (the others' goals may overlap where it stands).
+        stuck[failed[0]] = failed[1]
+    unmovable += [(int(n), labels[n], why) for n, why in stuck.items()]
     moves = interleave_arms(moves, lambda label: catalogue[label].footprint(),
                             defer=split)
     moves = _with_openings(moves, observation)
@@ -144,6 +143,26 @@ def make_plan(observation, goal, reach: Reach, tol: Tolerance = Tolerance()) -> 
             unmovable.append((-1, slot.label, "its goal slot is empty and no such object is "
                                               "seen on the table"))
     return Plan(tuple(moves), observation.capture_id, tuple(sorted(unmovable)))
+
+
+def _with_arms(order_moves, labels, by_name, turned, reach) -> tuple[list, tuple | None]:
+    """The ordered moves with the arm to do each (an object in `turned` is first turned where
+    it stands, in a leg of its own); or, if no arm can carry one of the legs, (the moves so
+    far, (that object's name, why))."""
+    moves, pending = [], dict(turned)
+    for m in order_moves:
+        label = labels[m.name]
+        legs = [(tuple(m.frm), tuple(m.to), m.buffer)]
+        if m.name in pending and not m.buffer and m.frm == by_name[m.name].start:
+            mid = (m.frm[0], m.frm[1], pending.pop(m.name))
+            legs = [(tuple(m.frm), mid, True), (mid, tuple(m.to), False)]
+        for frm, to, buffer in legs:
+            arms = reach.carriers(label, frm, to)
+            if not arms:
+                return moves, (m.name, "no arm can carry it to its buffer spot" if buffer else
+                               "no arm can carry it from its buffer spot to its goal")
+            moves.append(Move(int(m.name), label, _nearest(arms, reach, frm), frm, to, buffer))
+    return moves, None
 
 
 def _with_openings(moves, observation) -> list:
