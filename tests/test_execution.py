@@ -395,3 +395,13 @@ def test_an_object_no_arm_can_carry_to_its_buffer_stays_and_the_others_keep_off_
     for m in plan.moves:  # nothing is put down where the fork still stands
         size = load_catalogue()[m.label].footprint()
         assert not obbs_overlap(obb_corners(m.place[:2], size, m.place[2]), fork, 0.0)
+
+
+def test_the_palm_coming_down_on_a_knife_must_clear_a_cup_not_a_fork():
+    from rearrange_drake.planning.planner import palm_clear
+    clear = palm_clear({"k": "knife", "c": "cup", "f": "fork"})
+    knife = (-0.1, 0.01, 2.706)  # a random table's: the cup stood 8 cm from its grasp point
+    cup, fork = (0.001, 0.052, 0.009), (0.001, 0.052, 2.706)
+    assert not clear("k", knife, knife, {"k": knife, "c": cup})  # taller than the palm's underside
+    assert clear("k", knife, knife, {"k": knife, "f": fork})  # flat: the palm passes over it
+    assert clear("k", knife, knife, {"k": knife, "c": (0.15, 0.15, 0.0)})  # farther off

@@ -72,6 +72,21 @@ def test_a_swap_buffers_the_object_an_arm_can_carry_there():
     assert set(stuck.unmovable) == {"a", "b"} and not stuck.moves
 
 
+def test_a_move_waits_rather_than_block_the_way_down_to_an_object_still_to_pick():
+    cup = Item("cup", BOX, (0.3, 0.2, 0.0), (0.0, 0.08, 0.0))
+    knife = Item("knife", BOX, (0.0, 0.0, 0.0), (-0.3, -0.2, 0.0))
+    # The gripper coming down on the knife (at 0, 0) finds the cup in its way within 10 cm.
+    def grip_clear(name, frm, to, where):
+        return not (name == "knife" and "cup" in where and
+                    math.dist(where["cup"][:2], frm[:2]) < 0.1)
+    assert names(plan_order([cup, knife], HALF)) == ["cup", "knife"]  # the list's order
+    order = plan_order([cup, knife], HALF, grip_clear=grip_clear)
+    assert names(order) == ["knife", "cup"] and not order.unmovable
+    # A preference, not a reason to give up: with no order that keeps it, one still goes.
+    never = plan_order([cup, knife], HALF, grip_clear=lambda *a: False)
+    assert sorted(names(never)) == ["cup", "knife"] and not never.unmovable
+
+
 def test_three_way_ring_terminates_with_one_buffer():
     p = [(-0.2, 0.0, 0.0), (0.0, 0.0, 0.0), (0.2, 0.0, 0.0)]
     items = [Item(str(k), BOX, p[k], p[(k + 1) % 3]) for k in range(3)]

@@ -44,6 +44,10 @@ RELEASE_MARGIN = 0.012  # m: to let go the jaws open only this much wider than t
 # wide-open finger pushed the neighbour a tidy layout had placed beside it)
 FINGER_SIZE = (0.022, 0.010)  # m: a finger's footprint, across and along the closing axis
 FINGER_CLEARANCE = 0.003  # m: a finger coming down keeps this far from a neighbour's footprint
+# The palm (parallel_gripper.sdf): its footprint across and along the closing axis, and how high
+# its underside is above the fingertips: a neighbour taller than that is in its way down.
+PALM_SIZE = (0.05, 0.125)
+PALM_ABOVE_FINGERTIPS = 0.06
 OPENING_STEP = 0.003  # m: openings tried from width + JAW_MARGIN down to width + RELEASE_MARGIN
 MIN_LFD_DISTANCE = 0.03  # m: shorter moves go straight
 PATH_POINTS = 25  # LfD path samples kept for the schedule
@@ -201,6 +205,14 @@ def finger_footprints(label: str, pose, opening: float) -> list:
     offset = opening / 2 + FINGER_SIZE[1] / 2
     return [obb_corners(centre + side * offset * across, FINGER_SIZE, pose[2])
             for side in (-1.0, 1.0)]
+
+
+def palm_footprint(label: str, pose) -> tuple[np.ndarray, float]:
+    """Corners (4, 2) of the gripper palm's footprint over a `label` object at pose (x, y, yaw)
+    as it grasps it, and the height (above the table) of the palm's underside then."""
+    cls = load_catalogue()[label]
+    centre = grasp_point_xy(cls, pose[:2], pose[2])
+    return obb_corners(centre, PALM_SIZE, pose[2]), fingertip_height(cls) + PALM_ABOVE_FINGERTIPS
 
 
 def jaw_opening(label: str, pose, others=()) -> float:

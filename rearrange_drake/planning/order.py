@@ -66,12 +66,16 @@ def blocked_by(item: Item, pose, where: dict, sizes: dict) -> list[str]:
 
 def plan_order(items, table_half, position_tol: float = 0.005, yaw_tol: float = 0.02,
                reachable=lambda xy: True, max_passes: int | None = None,
-               carriable=lambda name, frm, to: True) -> Order:
+               carriable=lambda name, frm, to: True,
+               grip_clear=lambda name, frm, to, where: True) -> Order:
     """Moves in a collision-free order; see the module docstring. Bounded by max_passes
     (default 4 n + 4 loop iterations: n commits, n buffer moves, n retries and slack).
     reachable(xy): whether a buffer spot is within some arm's reach; carriable(name, frm, to):
     whether an arm can carry the object so (checked for a buffer spot, there and on to the
-    goal)."""
+    goal); grip_clear(name, frm, to, where): whether the gripper comes down on it at both ends
+    clear of the others where they stand (where: name -> pose). A move that leaves its own or
+    another's way down unclear waits, like a blocked one, but goes before any buffer move is
+    made: a preference, never a reason to give up."""
     items = list(items)
     sizes = {i.name: i.size for i in items}
     where = {i.name: i.start for i in items}
@@ -88,7 +92,12 @@ def plan_order(items, table_half, position_tol: float = 0.005, yaw_tol: float = 
         progress = False
         for name in list(todo):  # one pass over the list, the paper's loop
             item = by_name[name]
-            if not blocked_by(item, goals[name], where, sizes):
+            # Its gripper's way down clear, and that of the others still to move once it
+            # stands at its goal (a cup put down beside a knife still to be picked).
+            if (not blocked_by(item, goals[name], where, sizes)
+                    and grip_clear(name, where[name], goals[name], where)
+                    and all(grip_clear(o, where[o], where[o], {o: where[o], name: goals[name]})
+                            for o in todo if o != name)):
                 moves.append(OrderedMove(name, where[name], goals[name], False))
                 where[name] = goals[name]
                 todo.remove(name)
@@ -98,8 +107,10 @@ def plan_order(items, table_half, position_tol: float = 0.005, yaw_tol: float = 
                 todo.append(name)
         if progress or not todo:
             continue
-        # A full pass committed nothing: a cycle. Buffer one object that blocks another's goal.
-        candidates = [n for n in todo if n not in buffered]
+        # A full pass committed nothing. A cycle (objects on each other's goals): buffer one
+        # object that blocks another's goal.
+        free = [n for n in todo if not blocked_by(by_name[n], goals[n], where, sizes)]
+        candidates = [n for n in todo if n not in buffered and n not in free]
         spot = None
         for name in candidates:
             spot = find_buffer(by_name[name], where, goals, sizes, table_half, reachable,
@@ -109,12 +120,19 @@ def plan_order(items, table_half, position_tol: float = 0.005, yaw_tol: float = 
                 where[name] = spot
                 buffered.add(name)
                 break
-        if spot is None:
-            for name in todo:
-                unmovable[name] = ("its goal stays blocked by " +
-                                   ", ".join(blocked_by(by_name[name], goals[name], where, sizes))
-                                   + " and no free buffer spot is within reach")
-            todo = []
+        if spot is not None:
+            continue
+        if free:  # only the gripper's way down held these back: the first goes now
+            name = free[0]
+            moves.append(OrderedMove(name, where[name], goals[name], False))
+            where[name] = goals[name]
+            todo.remove(name)
+            continue
+        for name in todo:
+            unmovable[name] = ("its goal stays blocked by " +
+                               ", ".join(blocked_by(by_name[name], goals[name], where, sizes))
+                               + " and no free buffer spot is within reach")
+        todo = []
     for name in todo:  # the pass limit ran out (should not happen: reported, never a hang)
         unmovable[name] = f"no collision-free order found in {limit} passes"
     return Order(moves, unmovable, passes)

@@ -14,7 +14,7 @@ from rearrange_drake.geometry import obb_corners, obbs_overlap, yaw_error
 from rearrange_drake.models import TABLE_HEIGHT, TABLE_SIZE, load_catalogue
 from rearrange_drake.planning.arm_model import solve_top_down
 from rearrange_drake.planning.grasp import closing_yaw, fingertip_height, grasp_point_xy
-from rearrange_drake.planning.motion import jaw_opening, plan_move
+from rearrange_drake.planning.motion import jaw_opening, palm_footprint, plan_move
 from rearrange_drake.planning.order import Item, interleave_arms, plan_order
 from rearrange_drake.scene import Move, Plan
 
@@ -124,7 +124,7 @@ def make_plan(observation, goal, reach: Reach, tol: Tolerance = Tolerance()) -> 
         active = [i for i in movable if i.name not in stuck]
         fixed = [dc.replace(i, goal=i.start) for i in items if i not in active]
         order = plan_order(active + fixed, half, tol.position, tol.yaw, reach.point_reachable,
-                           carriable=carriable)
+                           carriable=carriable, grip_clear=palm_clear(labels))
         moves, failed = _with_arms(order.moves, labels, by_name, turned, reach)
         if failed is None:
             break
@@ -143,6 +143,27 @@ def make_plan(observation, goal, reach: Reach, tol: Tolerance = Tolerance()) -> 
             unmovable.append((-1, slot.label, "its goal slot is empty and no such object is "
                                               "seen on the table"))
     return Plan(tuple(moves), observation.capture_id, tuple(sorted(unmovable)))
+
+
+PALM_MARGIN = 0.005  # m: a neighbour this much lower than the palm's underside still counts
+
+
+def palm_clear(labels: dict):
+    """grip_clear for plan_order: whether the gripper's palm, coming down on an object (item
+    name -> label in `labels`) at both ends of its move, keeps off the footprints of the
+    neighbours taller than its underside where they stand (a cup beside a knife: the palm
+    landed on the cup and held the fingers above the knife's handle)."""
+    catalogue = load_catalogue()
+
+    def clear(name, frm, to, where) -> bool:
+        for pose in (frm, to):
+            palm, underside = palm_footprint(labels[name], pose)
+            for other, at in where.items():
+                if (other != name and catalogue[labels[other]].height() > underside - PALM_MARGIN
+                        and obbs_overlap(palm, _footprint(labels[other], at), 0.0)):
+                    return False
+        return True
+    return clear
 
 
 def _with_arms(order_moves, labels, by_name, turned, reach) -> tuple[list, tuple | None]:
