@@ -28,6 +28,8 @@ class ArmKind:
     # Narrower ranges than the model's for some joints, (joint, lower, upper): IK and
     # differential IK keep inside them.
     working_limits: tuple[tuple[str, float, float], ...] = ()
+    # A prismatic joint that raises the whole arm (TIAGo's torso), or "".
+    lift_joint: str = ""
 
 
 UR3 = ArmKind(
@@ -66,6 +68,7 @@ TIAGO = ArmKind(
     # The torso stays up: lowered below about 0.1 m, the shoulder's link (arm_2) comes down
     # onto the top of a 0.75 m table when the arm reaches across it.
     working_limits=(("torso_lift_joint", 0.06, 0.35),),
+    lift_joint="torso_lift_joint",
 )
 
 ARM_KINDS = {arm.kind: arm for arm in (UR3, TIAGO)}

@@ -405,3 +405,24 @@ def test_the_palm_coming_down_on_a_knife_must_clear_a_cup_not_a_fork():
     assert not clear("k", knife, knife, {"k": knife, "c": cup})  # taller than the palm's underside
     assert clear("k", knife, knife, {"k": knife, "f": fork})  # flat: the palm passes over it
     assert clear("k", knife, knife, {"k": knife, "c": (0.15, 0.15, 0.0)})  # farther off
+
+
+def test_tiago_crosses_a_change_of_branch_with_its_torso_up(tiago):
+    from rearrange_drake.planning.motion import crossing_sink, transit_waypoints
+    from rearrange_drake.systems.lfd_source import TRANSIT_Z, _transit
+    # A random table's park after a fork's release: from the retreat above the fork to the
+    # park beside the base, the elbow and wrist change branch; in joint space the gripper
+    # swung down to 9 cm above the table, tilted 45 degrees, onto a cup.
+    q_retreat = np.array([0.1355, 2.1131, 0.7533, 1.3344, 1.6267, -0.7589, 1.3593, -0.898])
+    q_park = np.array([0.2497, 1.6597, 1.0208, -2.2302, 2.2862, -2.0179, 1.247, 0.9768])
+    waypoints = transit_waypoints(tiago, q_retreat, q_park, TRANSIT_Z)
+    assert crossing_sink(tiago, waypoints[1], waypoints[-2]) > 0.1  # the bare crossing
+    assert max(q[0] for q in waypoints) > 0.33  # the torso goes up for it
+    traj, end = _transit(waypoints, 0.0, tiago.plant.GetVelocityUpperLimits())
+    start = tiago.grasp_pose(q_retreat).translation()
+    lowest = math.inf
+    for t in np.linspace(0.0, end, 200):
+        p = tiago.grasp_pose(traj.value(t).ravel()).translation()
+        if math.dist(p[:2], start[:2]) > 0.05:  # away from the rise above the fork
+            lowest = min(lowest, p[2])
+    assert lowest > TABLE_HEIGHT + 0.15  # was 0.09 above the table

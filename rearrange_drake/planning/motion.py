@@ -247,12 +247,36 @@ def transit_waypoints(arm, q_now, q_target, z: float) -> list:
     raised to z, q_target. Each rise is an IK chain from its own end (CHECK_STEP apart, no joint
     jump), so the arm stays on its branch while it is low; any change of branch happens up
     there, clear of what stands on the table. A rise the arm cannot finish stops as high as
-    the chain got."""
+    the chain got. Where the joint-space line between the raised ends lets the fingertips sink
+    more than TRANSIT_SINK (TIAGo changing its elbow and wrist branch swung its gripper down
+    15 cm, onto a cup), an arm with a lift joint crosses with the lift all the way up."""
+    high = [_risen(arm, q_now, z), _risen(arm, q_target, z)]
+    if arm.kind.lift_joint and crossing_sink(arm, *high) > TRANSIT_SINK:
+        k = arm.plant.GetJointByName(arm.kind.lift_joint, arm.model).position_start()
+        raised = [q.copy() for q in high]
+        for q in raised:
+            q[k] = arm.upper[k] - LIFT_MARGIN
+        high = [high[0], *raised, high[1]]
     waypoints = [np.asarray(q_now, float)]
-    for q in (_risen(arm, q_now, z), _risen(arm, q_target, z)):
+    for q in high:
         if np.max(np.abs(q - waypoints[-1])) > 1e-6:
             waypoints.append(q)
     return waypoints + [np.asarray(q_target, float)]  # at least two, even when already there
+
+
+TRANSIT_SINK = 0.03  # m the fingertips may sink below a crossing's lower end, in joint space
+LIFT_MARGIN = 0.01  # m the lift stays below its upper limit while crossing
+CROSSING_SAMPLES = 20  # points checked along a crossing's joint-space line
+
+
+def crossing_sink(arm, q0, q1) -> float:
+    """How far the grasp frame sinks below the lower of its two ends along the joint-space
+    line from q0 to q1 (sampled)."""
+    q0, q1 = np.asarray(q0, float), np.asarray(q1, float)
+    ends = min(arm.grasp_pose(q0).translation()[2], arm.grasp_pose(q1).translation()[2])
+    heights = [arm.grasp_pose((1 - u) * q0 + u * q1).translation()[2]
+               for u in np.linspace(0.0, 1.0, CROSSING_SAMPLES)[1:-1]]
+    return max(0.0, ends - min(heights, default=ends))
 
 
 def _risen(arm, q, z: float) -> np.ndarray:
