@@ -44,7 +44,10 @@ UR3 = ArmKind(
     kd=(60.0, 60.0, 30.0, 8.0, 8.0, 4.0),
     gripper_rpy=(0.0, 0.0, 0.0),
     shoulder_xyz=(0.0, 0.0, 0.1519),
-    reach=(0.15, 0.42),
+    # Inner edge measured with the planner (lift and carry, the object's box 1 cm clear of the
+    # arm's own links): at 0.15 m from the shoulder 1 of 20 pick/object pairs (orange, cup,
+    # book, cell phone; five directions) could be lifted, at 0.18 m 15, from 0.21 m all.
+    reach=(0.20, 0.42),
 )
 
 TIAGO = ArmKind(
