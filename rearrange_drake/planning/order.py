@@ -9,7 +9,10 @@ added here:
   by moving one blocked object to a free buffer spot on the table, after which its goal is
   retried; each object is buffered at most once, so the loop ends;
 - an object already within tolerance of its goal is not moved;
-- an object that can be neither placed nor buffered is reported, with the reason, not retried.
+- an object that can be neither placed nor buffered is reported, with the reason, not retried;
+- buffer spots are ones an arm can carry the object to and on to its goal from (carriable), and
+  moves wait, where the order allows, while the gripper's way down to an object is not clear
+  (grip_clear: a cup put beside a knife still to be picked).
 """
 
 import dataclasses as dc
@@ -74,8 +77,9 @@ def plan_order(items, table_half, position_tol: float = 0.005, yaw_tol: float = 
     whether an arm can carry the object so (checked for a buffer spot, there and on to the
     goal); grip_clear(name, frm, to, where): whether the gripper comes down on it at both ends
     clear of the others where they stand (where: name -> pose). A move that leaves its own or
-    another's way down unclear waits, like a blocked one, but goes before any buffer move is
-    made: a preference, never a reason to give up."""
+    another's way down unclear waits, like a blocked one; when nothing else can go and no
+    buffer move breaks a cycle, the first such move goes anyway: a preference, never a reason
+    to give up."""
     items = list(items)
     sizes = {i.name: i.size for i in items}
     where = {i.name: i.start for i in items}
