@@ -29,7 +29,7 @@ class ArmModel:
     grasp_frame: Frame
     X_WB: RigidTransform
     home: np.ndarray
-    samples_in_body: dict  # body name -> [points in the body frame] on its collision shapes
+    samples_in_body: dict  # body name -> points (n, 3) in the body frame on its collision shapes
     # body name -> points (n, 3) in the body frame, SURFACE_STEP apart, of the links that move
     # relative to the grasp frame (what a carried object may run into)
     surface_in_body: dict
@@ -58,31 +58,26 @@ class ArmModel:
         return float(np.min(p[over, 2]) - TABLE_HEIGHT) if over.any() else math.inf
 
     def surface_samples(self, q, bodies=None) -> np.ndarray:
-        """World points on the arm's collision cylinders (axis and rim, at both ends and the
-        middle of each), of every body or of the named ones: where the arm is, for
+        """World points (n, 3) on the arm's collision cylinders (axis and rim, at both ends and
+        the middle of each), of every body or of the named ones: where the arm is, for
         visibility and clearance checks."""
-        context = self._scratch_context()
-        self.plant.SetPositions(context, q)
-        points = []
-        for body_index in self.plant.GetBodyIndices(self.model):
-            body = self.plant.get_body(body_index)
-            if bodies is not None and body.name() not in bodies:
-                continue
-            X_WB = self.plant.EvalBodyPoseInWorld(context, body)
-            for p_B in self.samples_in_body.get(body.name(), ()):
-                points.append(X_WB.multiply(p_B))
-        return np.array(points)
+        return self._in_world(q, {b: p for b, p in self.samples_in_body.items()
+                                  if bodies is None or b in bodies})
 
     def dense_surface(self, q) -> np.ndarray:
         """World points (n, 3) covering the links in surface_in_body, SURFACE_STEP apart."""
+        return self._in_world(q, self.surface_in_body)
+
+    def _in_world(self, q, points_in_body: dict) -> np.ndarray:
+        """The points (body name -> (n, 3) in the body frame) in the world at q, stacked."""
         context = self._scratch_context()
         self.plant.SetPositions(context, q)
         points = [np.zeros((0, 3))]
         for body_index in self.plant.GetBodyIndices(self.model):
             body = self.plant.get_body(body_index)
-            if body.name() in self.surface_in_body:
+            if body.name() in points_in_body:
                 X_WB = self.plant.EvalBodyPoseInWorld(context, body)
-                points.append(X_WB.multiply(self.surface_in_body[body.name()].T).T)
+                points.append(X_WB.multiply(points_in_body[body.name()].T).T)
         return np.vstack(points)
 
     def grasp_pose(self, q) -> RigidTransform:
@@ -193,7 +188,7 @@ def _cylinder_samples(plant, scene_graph, model) -> dict:
             pts.append(X_BG.multiply(np.array([0.0, 0.0, z])))
             for a in np.arange(8) * np.pi / 4:
                 pts.append(X_BG.multiply(np.array([r * np.cos(a), r * np.sin(a), z])))
-    return out
+    return {name: np.array(pts) for name, pts in out.items()}
 
 
 def top_down_rotation(closing_yaw: float) -> RotationMatrix:
