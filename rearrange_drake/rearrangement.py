@@ -16,14 +16,14 @@ import math
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
-from pydrake.multibody.inverse_kinematics import (DifferentialInverseKinematicsIntegrator,
-                                                  DifferentialInverseKinematicsParameters)
+from pydrake.multibody.inverse_kinematics import DifferentialInverseKinematicsIntegrator
 from pydrake.systems.framework import LeafSystem
 
 from rearrange_drake.imagination.imagine import make_imaginer
 from rearrange_drake.models import TABLE_HEIGHT
 from rearrange_drake.perception.observe import make_segmenter
-from rearrange_drake.planning.arm_model import ArmModel, make_arm_model, solve_top_down
+from rearrange_drake.planning.arm_model import (DIFF_IK_PERIOD, ArmModel, diff_ik_parameters,
+                                                make_arm_model, solve_top_down)
 from rearrange_drake.planning.planner import Reach, Tolerance
 from rearrange_drake.scenario import one_arm_reaches
 from rearrange_drake.station import Station, base_pose
@@ -33,8 +33,6 @@ from rearrange_drake.systems.perception import PerceptionSystem
 from rearrange_drake.systems.planner import PlannerSystem
 from rearrange_drake.timing import StageTimer
 
-DIFF_IK_PERIOD = 0.005  # s
-VELOCITY_SHARE = 0.8  # of each joint's rated velocity that differential IK may use
 PARK_HEIGHT = 0.35  # m above the table
 
 
@@ -90,13 +88,9 @@ def make_diff_ik(arm: ArmModel) -> DifferentialInverseKinematicsIntegrator:
     limits of its shoulder and wrist, and pulled in the null space towards a fixed posture it
     drove joints into them until it stuck (36 times in one run, 13 cm off its command); with
     none it keeps to the branch the move was planned on."""
-    params = DifferentialInverseKinematicsParameters(arm.plant.num_positions(),
-                                                     arm.plant.num_velocities())
-    params.set_joint_position_limits((arm.lower, arm.upper))
-    v_max = VELOCITY_SHARE * arm.plant.GetVelocityUpperLimits()
-    params.set_joint_velocity_limits((-v_max, v_max))
     return DifferentialInverseKinematicsIntegrator(
-        arm.plant, arm.plant.world_frame(), arm.grasp_frame, DIFF_IK_PERIOD, params)
+        arm.plant, arm.plant.world_frame(), arm.grasp_frame, DIFF_IK_PERIOD,
+        diff_ik_parameters(arm))
 
 
 def park_candidates(arm: ArmModel, camera) -> list[RigidTransform]:

@@ -303,15 +303,21 @@ def test_tiagos_differential_ik_follows_a_move_near_its_joint_limits(tiago):
     """A banana turned 2.2 rad and carried towards TIAGo's base: its top-down postures lie
     against the limits of shoulder and wrist. Kinematically (no physics), differential IK must
     follow the whole schedule from the posture it was planned on."""
+    move = Move(0, "banana", "tiago", (0.2, 0.04, 0.349), (0.11, 0.095, 4.707), False)
+    s = schedule_move(move, tiago, 0.0, tiago.home)
+    assert s is not None
+    worst, _ = _integrator_lag(tiago, s)
+    assert worst < 0.005, f"differential IK fell {worst * 1000:.1f} mm behind its command"
+
+
+def _integrator_lag(arm, s):
+    """Drake's differential IK integrator (as execution builds it), kinematically, along a
+    schedule from its q_above: the worst position (m) and angle (rad) it falls behind."""
     from pydrake.common.value import AbstractValue
     from pydrake.math import RigidTransform
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder, LeafSystem
     from rearrange_drake.rearrangement import make_diff_ik
-
-    move = Move(0, "banana", "tiago", (0.2, 0.04, 0.349), (0.11, 0.095, 4.707), False)
-    s = schedule_move(move, tiago, 0.0, tiago.home)
-    assert s is not None
     poses = s.pose_trajectory()
 
     class Command(LeafSystem):
@@ -322,19 +328,53 @@ def test_tiagos_differential_ik_follows_a_move_near_its_joint_limits(tiago):
                 lambda c, o: o.set_value(poses.GetPose(min(c.get_time(), s.end))))
 
     builder = DiagramBuilder()
-    ik = builder.AddSystem(make_diff_ik(tiago))
+    ik = builder.AddSystem(make_diff_ik(arm))
     command = builder.AddSystem(Command())
     builder.Connect(command.get_output_port(), ik.GetInputPort("X_AE_desired"))
     simulator = Simulator(builder.Build())
     ik_context = ik.GetMyMutableContextFromRoot(simulator.get_mutable_context())
     ik.SetPositions(ik_context, s.q_above)
-    worst = 0.0
+    worst, worst_angle = 0.0, 0.0
     for t in np.arange(0.1, s.end, 0.1):
         simulator.AdvanceTo(t)
-        q = ik.GetOutputPort("joint_positions").Eval(ik_context)
-        error = tiago.grasp_pose(q).translation() - poses.GetPose(t).translation()
-        worst = max(worst, float(np.linalg.norm(error)))
-    assert worst < 0.005, f"differential IK fell {worst * 1000:.1f} mm behind its command"
+        X = arm.grasp_pose(ik.GetOutputPort("joint_positions").Eval(ik_context))
+        X_desired = poses.GetPose(t)
+        worst = max(worst, float(np.linalg.norm(X.translation() - X_desired.translation())))
+        worst_angle = max(worst_angle, (X.rotation().inverse() @ X_desired.rotation())
+                          .ToAngleAxis().angle())
+    return worst, worst_angle
+
+
+def test_a_move_differential_ik_cannot_follow_gets_another_jaw_plan(tiago):
+    """TIAGo turning a cup where it stands, from a branch with its wrist roll near its limit:
+    IK finds every pose of the first jaw plan, but differential IK drives the wrist roll into
+    its limit and sticks, 0.6 rad short of the turn. schedule_move rolls each plan out
+    (motion.tracks) and takes one the integrator follows; the rollout agrees with the
+    integrator itself on both."""
+    from rearrange_drake.planning.motion import _schedule, move_geometry, move_jaw_plans, tracks
+    move = Move(0, "cup", "tiago", (-0.3, 0.25, 1.049), (-0.2997, 0.2496, 6.2792), False)
+    q_near_limit = np.array([0.285, 0.087, 1.021, -0.969, 2.169, 0.898, -0.76, 2.024])
+    g = move_geometry(move.label, move.pick, move.place)
+    first = _schedule(move, g, next(move_jaw_plans(move.label, move.pick, move.place, tiago,
+                                                   q_near_limit, g)), 0.0)
+    assert not tracks(tiago, first)
+    assert _integrator_lag(tiago, first)[1] > 0.3
+    chosen = schedule_move(move, tiago, 0.0, q_near_limit)
+    assert tracks(tiago, chosen)
+    worst, worst_angle = _integrator_lag(tiago, chosen)
+    assert worst < 0.005 and worst_angle < 0.02
+
+
+def test_tiago_lifts_a_remote_close_to_its_shoulder(tiago):
+    """0.34 m from TIAGo's shoulder the arm is folded at its elbow limit and the torso does the
+    lifting: with 0.07 m kept off both ends of the torso's range (a revolute joint's margin)
+    no IK existed 2 cm above the grasp and the remote was reported as not movable."""
+    from rearrange_drake.planning.arm_model import PRISMATIC_MARGIN
+    from rearrange_drake.planning.motion import plan_move
+    assert tiago.margins[0] == PRISMATIC_MARGIN and tiago.margins[1] > PRISMATIC_MARGIN
+    _, jaws = plan_move("remote", (0.17, 0.22, 1.745), (-0.051, -0.031, 4.709), tiago,
+                        tiago.home)
+    assert jaws is not None
 
 
 def test_a_carried_object_keeps_clear_of_the_arms_own_links(ur3):

@@ -11,7 +11,10 @@ import math
 
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
-from pydrake.multibody.inverse_kinematics import InverseKinematics
+from pydrake.multibody.inverse_kinematics import (DifferentialInverseKinematicsParameters,
+                                                  DifferentialInverseKinematicsStatus,
+                                                  DoDifferentialInverseKinematics,
+                                                  InverseKinematics)
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import FixedOffsetFrame, Frame, ModelInstanceIndex
 from pydrake.solvers import Solve
@@ -37,6 +40,7 @@ class ArmModel:
     # (the others are the arm's mount, which may stand on it).
     table_bodies: frozenset
     limits: tuple  # (lower, upper): the model's joint limits narrowed by the kind's working_limits
+    margins: np.ndarray  # per joint, how far inside `limits` IK keeps (joint_margins)
     fk_context: object = dc.field(default=None, repr=False, compare=False)  # made on first use
 
     @property
@@ -85,12 +89,40 @@ class ArmModel:
         self.plant.SetPositions(context, q)
         return self.grasp_frame.CalcPoseInWorld(context)
 
+    def diff_ik_step(self, q, X_WG: RigidTransform, parameters) -> np.ndarray | None:
+        """One step of Drake's differential IK from q towards X_WG: the next joints, or None
+        when it finds no solution or is stuck (a joint at its limit in the way)."""
+        context = self._scratch_context()
+        self.plant.SetPositions(context, q)
+        result = DoDifferentialInverseKinematics(self.plant, context, X_WG, self.grasp_frame,
+                                                 parameters)
+        if result.status != DifferentialInverseKinematicsStatus.kSolutionFound:
+            return None
+        return np.asarray(q, float) + result.joint_velocities * parameters.get_time_step()
+
     def _scratch_context(self):
         """One context for forward kinematics, made on first use (making one per call costs
         more than the kinematics)."""
         if self.fk_context is None:
             self.fk_context = self.plant.CreateDefaultContext()
         return self.fk_context
+
+
+DIFF_IK_PERIOD = 0.005  # s
+VELOCITY_SHARE = 0.8  # of each joint's rated velocity that differential IK may use
+
+
+def diff_ik_parameters(arm: ArmModel) -> DifferentialInverseKinematicsParameters:
+    """Drake's differential IK parameters for the arm, as execution runs it: DIFF_IK_PERIOD,
+    its working joint limits, VELOCITY_SHARE of its rated joint speeds, no joint centering
+    (see rearrangement.make_diff_ik). The planner rolls out the same (motion.tracks)."""
+    params = DifferentialInverseKinematicsParameters(arm.plant.num_positions(),
+                                                     arm.plant.num_velocities())
+    params.set_time_step(DIFF_IK_PERIOD)
+    params.set_joint_position_limits((arm.lower, arm.upper))
+    v_max = VELOCITY_SHARE * arm.plant.GetVelocityUpperLimits()
+    params.set_joint_velocity_limits((-v_max, v_max))
+    return params
 
 
 @functools.cache
@@ -130,7 +162,7 @@ def make_arm_model(name: str, kind: ArmKind | str, X_WB: RigidTransform,
     return ArmModel(name, kind, plant, model, grasp, X_WB, home,
                     _cylinder_samples(plant, scene_graph, model), surfaces,
                     frozenset(plant.get_body(b).name() for b in moving),
-                    _working_limits(plant, model, kind))
+                    _working_limits(plant, model, kind), joint_margins(plant, model, kind))
 
 
 def _working_limits(plant, model, kind: ArmKind) -> tuple[np.ndarray, np.ndarray]:
@@ -141,6 +173,27 @@ def _working_limits(plant, model, kind: ArmKind) -> tuple[np.ndarray, np.ndarray
         k = plant.GetJointByName(name, model).position_start()
         lower[k], upper[k] = max(lower[k], lo), min(upper[k], hi)
     return lower, upper
+
+
+JOINT_MARGIN = 0.07  # rad: IK stays this far inside a revolute joint's limits
+PRISMATIC_MARGIN = 0.01  # m: and this far inside a prismatic joint's
+
+
+def joint_margins(plant, model, kind: ArmKind) -> np.ndarray:
+    """Per joint, how far inside its limits IK keeps: JOINT_MARGIN for revolute joints
+    (TIAGo's soft limits sit 0.07 rad inside the hard ones; differential IK needs room to
+    track), PRISMATIC_MARGIN for prismatic ones (0.07 m of TIAGo's 0.29 m torso working range,
+    taken off both ends, left no IK for a remote 0.34 m from its shoulder), never more than a
+    quarter of the range."""
+    lower, upper = _working_limits(plant, model, kind)
+    margins = np.empty(len(lower))
+    for name in kind.joints:
+        joint = plant.GetJointByName(name, model)
+        k = joint.position_start()
+        prismatic = joint.type_name() == "prismatic"
+        margins[k] = min(PRISMATIC_MARGIN if prismatic else JOINT_MARGIN,
+                         (upper[k] - lower[k]) / 4)
+    return margins
 
 
 def _cylinders(plant, scene_graph, model):
@@ -202,15 +255,11 @@ def top_down_rotation(closing_yaw: float) -> RotationMatrix:
     return RotationMatrix(np.column_stack([np.cross(y, z), y, z]))
 
 
-JOINT_MARGIN = 0.07  # rad (m for prismatic): IK stays this far inside the hard limits
-
-
 def solve_ik(arm: ArmModel, X_WG: RigidTransform, q_seed, position_tol: float = 1e-4,
              angle_tol: float = 2e-3) -> np.ndarray | None:
     """Joint positions putting the grasp frame at X_WG within tolerance, or None.
 
-    Joints stay JOINT_MARGIN inside their limits (TIAGo's soft limits sit 0.07 rad inside the
-    hard ones), a margin that leaves differential IK room to track.
+    Joints stay arm.margins inside their limits.
     """
     ik = InverseKinematics(arm.plant)
     world = arm.plant.world_frame()
@@ -220,10 +269,9 @@ def solve_ik(arm: ArmModel, X_WG: RigidTransform, q_seed, position_tol: float = 
                                 angle_tol)
     q = ik.q()
     prog = ik.get_mutable_prog()
-    lower, upper = arm.lower, arm.upper
-    margin = np.minimum(JOINT_MARGIN, (upper - lower) / 4)
-    prog.AddBoundingBoxConstraint(lower + margin, upper - margin, q)
-    seed = np.clip(np.asarray(q_seed, float), lower + margin, upper - margin)
+    lower, upper = arm.lower + arm.margins, arm.upper - arm.margins
+    prog.AddBoundingBoxConstraint(lower, upper, q)
+    seed = np.clip(np.asarray(q_seed, float), lower, upper)
     prog.AddQuadraticErrorCost(np.eye(len(seed)) * 0.01, seed, q)
     prog.SetInitialGuess(q, seed)
     result = Solve(prog)
@@ -240,7 +288,7 @@ def _ik_seeds(arm: ArmModel, q_seed) -> list[np.ndarray]:
     local: a far seed can fail where the pose is fine)."""
     rng = np.random.default_rng(0)
     return [np.asarray(q_seed, float), arm.home] + [
-        rng.uniform(arm.lower + JOINT_MARGIN, arm.upper - JOINT_MARGIN)
+        rng.uniform(arm.lower + arm.margins, arm.upper - arm.margins)
         for _ in range(IK_RESTARTS)]
 
 

@@ -19,7 +19,8 @@ from rearrange_drake.lfd.datasets import choose_dataset, shipped_dataset
 from rearrange_drake.lfd.relevance import LfdConfig, generate_path_from
 from rearrange_drake.lfd.tpgmm import TaskFrame
 from rearrange_drake.models import TABLE_HEIGHT, TABLE_SIZE, load_catalogue
-from rearrange_drake.planning.arm_model import ik_branches, solve_ik, top_down_rotation
+from rearrange_drake.planning.arm_model import (DIFF_IK_PERIOD, diff_ik_parameters, ik_branches,
+                                                solve_ik, top_down_rotation)
 from rearrange_drake.planning.grasp import fingertip_height, grasp_point_xy
 
 APPROACH = 0.10  # m above the grasp, on the way down and up
@@ -95,6 +96,8 @@ MAX_BRANCHES = 3  # IK branches above the pick tried per jaw direction (the seed
 MAX_JOINT_STEP = 1.0  # rad between checked poses at most CHECK_STEP apart: more is a branch change
 CHECK_STEP = 0.03  # m (and CHECK_TURN rad) between the poses checked along a move
 CHECK_TURN = 0.3
+TRACK_TOLERANCE = 0.002  # m: differential IK, rolled out, comes this close at each checkpoint
+TRACK_ANGLE_TOLERANCE = 0.02  # rad
 
 
 @dc.dataclass(frozen=True)
@@ -129,8 +132,15 @@ def held_clearance(arm, q, X_WG: RigidTransform, held: HeldBox, flip: float) -> 
 
 def plan_jaws(pick_yaw: float, place_yaw: float, arm, pick_xyz, place_xyz, path_xy, q_seed,
               approach: float, carry: float, held: HeldBox | None = None) -> JawPlan | None:
-    """Jaw directions and turn the arm can follow from pick to place without a joint running
-    into its limit, or None.
+    """The first of jaw_plans, or None: whether (and how) the arm can make the move."""
+    return next(jaw_plans(pick_yaw, place_yaw, arm, pick_xyz, place_xyz, path_xy, q_seed,
+                          approach, carry, held), None)
+
+
+def jaw_plans(pick_yaw: float, place_yaw: float, arm, pick_xyz, place_xyz, path_xy, q_seed,
+              approach: float, carry: float, held: HeldBox | None = None):
+    """Jaw directions and turns the arm can follow from pick to place without a joint running
+    into its limit, best first (a generator: later ones are solved only when asked for).
 
     The jaws are symmetric (two closing directions at the pick) and the object's yaw change can
     be made turning either way round (turn or turn - 2 pi sign(turn)). For each of the four, IK
@@ -138,9 +148,9 @@ def plan_jaws(pick_yaw: float, place_yaw: float, arm, pick_xyz, place_xyz, path_
     the place) at poses CHECK_STEP apart, each seeded from the one before (with `held`, the
     object's box kept HELD_CLEARANCE from the arm's own links from the grasp on), from up to
     MAX_BRANCHES IK solutions above the pick (the seed's branch first: a turn one elbow or
-    wrist configuration cannot make, another often can); the first option with no joint jump
-    over MAX_JOINT_STEP wins. Differential IK then tracks on that branch (a
-    wrist with +-120 degrees of roll cannot always turn the short way).
+    wrist configuration cannot make, another often can); each option with no joint jump over
+    MAX_JOINT_STEP is given (a wrist with +-120 degrees of roll cannot always turn the short
+    way). At most 2 x 2 x MAX_BRANCHES.
     """
     short = math.remainder(place_yaw - pick_yaw, 2 * math.pi)
     turns = (short, short - math.copysign(2 * math.pi, short or 1.0))
@@ -167,8 +177,7 @@ def plan_jaws(pick_yaw: float, place_yaw: float, arm, pick_xyz, place_xyz, path_
         for q_above in itertools.islice(branches, MAX_BRANCHES):
             for turn, poses in options:
                 if _follows(arm, poses, q_above, carried):
-                    return JawPlan(a, turn, q_above)
-    return None
+                    yield JawPlan(a, turn, q_above)
 
 
 @dc.dataclass(frozen=True)
@@ -182,18 +191,27 @@ class MoveGeometry:
     carry: float
 
 
-def plan_move(label: str, pick, place, arm, q_seed) -> tuple[MoveGeometry, JawPlan | None]:
-    """A move of a `label` object from pick to place ((x, y, yaw) each): its geometry and the
-    jaw plan the arm can follow (None if none): what the planner checks and execution runs."""
+def move_geometry(label: str, pick, place) -> MoveGeometry:
+    """Where a move of a `label` object from pick to place ((x, y, yaw) each) takes the
+    fingertips."""
     cls = load_catalogue()[label]
     pick_xy = grasp_point_xy(cls, pick[:2], pick[2])
     place_xy = grasp_point_xy(cls, place[:2], place[2])
-    z = TABLE_HEIGHT + fingertip_height(cls)
-    g = MoveGeometry(pick_xy, place_xy, z, lfd_path(pick_xy, place_xy),
-                     carry_height(pick_xy, place_xy))
-    jaws = plan_jaws(pick[2], place[2], arm, [*pick_xy, z], [*place_xy, z], g.path, q_seed,
-                     APPROACH, g.carry, held_box(label))
-    return g, jaws
+    return MoveGeometry(pick_xy, place_xy, TABLE_HEIGHT + fingertip_height(cls),
+                        lfd_path(pick_xy, place_xy), carry_height(pick_xy, place_xy))
+
+
+def move_jaw_plans(label: str, pick, place, arm, q_seed, g: MoveGeometry):
+    """jaw_plans for the move of geometry g."""
+    return jaw_plans(pick[2], place[2], arm, [*g.pick_xy, g.z], [*g.place_xy, g.z], g.path,
+                     q_seed, APPROACH, g.carry, held_box(label))
+
+
+def plan_move(label: str, pick, place, arm, q_seed) -> tuple[MoveGeometry, JawPlan | None]:
+    """A move of a `label` object from pick to place: its geometry and the first jaw plan the
+    arm can follow (None if none): what the planner checks."""
+    g = move_geometry(label, pick, place)
+    return g, next(move_jaw_plans(label, pick, place, arm, q_seed, g), None)
 
 
 def finger_footprints(label: str, pose, opening: float) -> list:
@@ -255,7 +273,7 @@ def transit_waypoints(arm, q_now, q_target, z: float) -> list:
         k = arm.plant.GetJointByName(arm.kind.lift_joint, arm.model).position_start()
         raised = [q.copy() for q in high]
         for q in raised:
-            q[k] = arm.upper[k] - LIFT_MARGIN
+            q[k] = arm.upper[k] - arm.margins[k]
         high = [high[0], *raised, high[1]]
     waypoints = [np.asarray(q_now, float)]
     for q in high:
@@ -265,7 +283,6 @@ def transit_waypoints(arm, q_now, q_target, z: float) -> list:
 
 
 TRANSIT_SINK = 0.03  # m the fingertips may sink below a crossing's lower end, in joint space
-LIFT_MARGIN = 0.01  # m the lift stays below its upper limit while crossing
 CROSSING_SAMPLES = 20  # points checked along a crossing's joint-space line
 
 
@@ -386,12 +403,51 @@ def _descend(keys: list, times: list, near: RigidTransform, end: RigidTransform)
     keys.append(end)
 
 
+MAX_ROLLOUTS = 4  # jaw plans rolled out at most per move
+
+
 def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
     """The move's pose and jaw schedule, starting above the pick at time t0 (the arm gets
-    there in joint space first: see systems.lfd_source), or None if IK fails."""
-    g, jaws = plan_move(move.label, move.pick, move.place, arm, q_seed)
-    if jaws is None:
-        return None
+    there in joint space first: see systems.lfd_source), or None if IK fails. Of the jaw plans
+    (at most MAX_ROLLOUTS), the first whose schedule differential IK follows (`tracks`), else
+    the first: IK finds each pose afresh, differential IK only moves along the Jacobian, and
+    TIAGo's, turning a cup on a branch IK had found, drove its wrist roll into its limit and
+    stuck, 0.6 rad short of the turn."""
+    g = move_geometry(move.label, move.pick, move.place)
+    first = None
+    plans = move_jaw_plans(move.label, move.pick, move.place, arm, q_seed, g)
+    for jaws in itertools.islice(plans, MAX_ROLLOUTS):
+        schedule = _schedule(move, g, jaws, t0)
+        if tracks(arm, schedule):
+            return schedule
+        first = first or schedule
+    return first
+
+
+def tracks(arm, schedule: MoveSchedule) -> bool:
+    """Whether Drake's differential IK, run as execution runs it (diff_ik_parameters, every
+    DIFF_IK_PERIOD along the schedule's poses from its q_above: the integrator's own state is
+    open loop), stays within TRACK_TOLERANCE and TRACK_ANGLE_TOLERANCE of the schedule at its
+    checkpoints (the jaws closing and opening, the end). Bounded by the schedule's duration."""
+    params = diff_ik_parameters(arm)
+    poses = schedule.pose_trajectory()
+    checks = sorted({*schedule.width_times[1:], schedule.end})
+    q, t = np.asarray(schedule.q_above, float), schedule.times[0]
+    for check in checks:
+        while t < check:
+            t = min(check, t + DIFF_IK_PERIOD)
+            q_next = arm.diff_ik_step(q, poses.GetPose(t), params)
+            q = q if q_next is None else q_next  # stuck: the integrator holds its joints
+        X, X_desired = arm.grasp_pose(q), poses.GetPose(check)
+        if (np.linalg.norm(X.translation() - X_desired.translation()) > TRACK_TOLERANCE or
+                (X.rotation().inverse() @ X_desired.rotation()).ToAngleAxis().angle()
+                > TRACK_ANGLE_TOLERANCE):
+            return False
+    return True
+
+
+def _schedule(move, g: MoveGeometry, jaws: JawPlan, t0: float) -> MoveSchedule:
+    """The move's timed poses and jaw widths for jaw plan `jaws`, from t0."""
     pick_xy, place_xy, z, path, carry = g.pick_xy, g.place_xy, g.z, g.path, g.carry
     a, turn = jaws.pick_yaw, jaws.turn
     r_pick, r_place = top_down_rotation(a), top_down_rotation(a + turn)
