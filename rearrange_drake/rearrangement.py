@@ -24,7 +24,7 @@ from rearrange_drake.models import TABLE_HEIGHT
 from rearrange_drake.perception.observe import make_segmenter
 from rearrange_drake.planning.arm_model import (DIFF_IK_PERIOD, ArmModel, diff_ik_parameters,
                                                 make_arm_model, solve_top_down)
-from rearrange_drake.planning.planner import Reach, Tolerance
+from rearrange_drake.planning.planner import Reach, Tolerance, palm_fits
 from rearrange_drake.scenario import one_arm_reaches
 from rearrange_drake.station import Station, base_pose
 from rearrange_drake.systems.imagination import ImaginationSystem
@@ -145,7 +145,7 @@ def add_rearrangement(builder, station: Station, scenario=None,
     doable = lambda label, pick, place: bool(reach.carriers(label, pick, place))
     imagination = builder.AddSystem(ImaginationSystem(
         make_imaginer(scenario.imagination, scenario.camera), segmenter, scenario.imagination,
-        seed=scenario.seed, reach=band, doable=doable, timer=timer))
+        seed=scenario.seed, reach=band, doable=doable, fits=palm_fits, timer=timer))
     imagination.set_name("imagination")
     builder.Connect(perception.GetOutputPort("observation"),
                     imagination.GetInputPort("observation"))

@@ -219,7 +219,8 @@ def execution_record(report: RunReport, scenario, goal, plan, execution, last_ob
         "end": execution.reason or execution.phase,
         "moves": [{"round": r.round, "class": r.label, "arm": r.arm, "buffer": r.buffer,
                    "t_start": round(r.t_start, 3), "t_end": round(r.t_end, 3),
-                   "waited_s": round(r.waited, 3), "grasped": r.grasped}
+                   "waited_s": round(r.waited, 3), "grasped": r.grasped,
+                   "tracked": r.tracked}
                   for r in execution.records],
         "skipped": [{"round": r, "object_index": i, "class": label, "arm": arm}
                     for r, i, label, arm in execution.skipped],

@@ -29,7 +29,7 @@ def test_cutlery_is_tidied_within_tolerance(tmp_path):
         assert obj["position_error_m"] <= tol.position_tolerance
         assert obj["yaw_error_rad"] <= tol.yaw_tolerance
         assert obj["arms"] == ["ur3"] and not obj["bystander"]
-    assert all(m["grasped"] for m in ex["moves"])
+    assert all(m["grasped"] and m["tracked"] for m in ex["moves"])
     # The contact log saw the gripper hold each object; anything else it touched, it did not
     # push (a finger may brush a neighbour for a sample as it lets go).
     assert ex["arm_contact_samples"] > 4 * 20

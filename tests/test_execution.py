@@ -360,7 +360,7 @@ def test_a_move_differential_ik_cannot_follow_gets_another_jaw_plan(tiago):
     assert not tracks(tiago, first)
     assert _integrator_lag(tiago, first)[1] > 0.3
     chosen = schedule_move(move, tiago, 0.0, q_near_limit)
-    assert tracks(tiago, chosen)
+    assert chosen.tracked and tracks(tiago, chosen)
     worst, worst_angle = _integrator_lag(tiago, chosen)
     assert worst < 0.005 and worst_angle < 0.02
 

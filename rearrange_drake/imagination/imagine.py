@@ -132,24 +132,29 @@ def judge(index: int, candidate: Candidate, observed, camera: CameraModel, segme
     return Judged(candidate, record, obs, keep, moves)
 
 
-def select(judged: list[Judged], doable=None) -> Judged | None:
+def select(judged: list[Judged], doable=None, fits=None) -> Judged | None:
     """Exact first, then approx by fewest extras (a bounded loop over 1..max_extra); among a
     tier, reachable candidates before unreachable ones, then the tidiest; unreachable ones
     only when no candidate is reachable.
 
     doable(label, pick, place) -> bool, when given, is the exact (and slower) test that an arm
-    can carry the object there: the candidates are tried in the order above and the first whose
-    every move is doable wins; if none is, the one with the most doable moves (the first of
-    those in the order above)."""
-    if doable is None:
+    can carry the object there; fits(moves) -> bool that the layout leaves the gripper room to
+    set each object down (moves: (label, pick, place) per object). The candidates are tried
+    in the order above and the first whose every move is doable and that fits wins; failing
+    that, the first whose every move is doable; if none is, the one with the most doable moves
+    (the first of those in the order above)."""
+    if doable is None and fits is None:
         return _preferred(judged)
-    best, best_count = None, -1
+    doable = doable or (lambda label, pick, place: True)
+    fits = fits or (lambda moves: True)
+    best, best_score = None, (-1, False)
     for j in _in_preference_order(judged):  # bounded by the candidates
         count = sum(bool(doable(*move)) for move in j.moves)
-        if count == len(j.moves):
+        score = (count, count == len(j.moves) and bool(fits(j.moves)))
+        if score[1]:
             return j
-        if count > best_count:
-            best, best_count = j, count
+        if score > best_score:
+            best, best_score = j, score
     return best
 
 
@@ -184,10 +189,11 @@ def _preferred(judged: list[Judged]) -> Judged | None:
 
 
 def imagine_goal(observation: SceneObservation, imaginer, segmenter, spec, rng,
-                 reach=lambda pick_xy, place_xy: True, doable=None) -> GoalScene:
+                 reach=lambda pick_xy, place_xy: True, doable=None, fits=None) -> GoalScene:
     """The whole module for one observation: a GoalScene, valid or saying why not.
     reach(pick_xy, place_xy): whether one arm reaches both points (a quick band test);
-    doable(label, pick, place): whether an arm can carry the object so (see select)."""
+    doable(label, pick, place): whether an arm can carry the object so; fits(moves): whether
+    the gripper can set every object down (see select)."""
     db = load_database(spec.prompts or None)
     labels = observation.labels()
     if not labels:
@@ -208,7 +214,7 @@ def imagine_goal(observation: SceneObservation, imaginer, segmenter, spec, rng,
     judged = [judge(k, c, observation.objects, observation.camera, segmenter, reach,
                     spec.max_extra) for k, c in enumerate(candidates)]
     records = tuple(j.record for j in judged)
-    best = select(judged, doable)
+    best = select(judged, doable, fits)
     if best is None:
         if all(c.intended == [] for c in candidates):
             reason = "no tidy layout of these objects fits the table within the arms' reach"

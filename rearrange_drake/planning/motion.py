@@ -65,6 +65,7 @@ class MoveSchedule:
     path_xy: np.ndarray  # the carried path in the table plane, for plots
     t_lift: float  # when the object should be off the table (grasp check)
     q_above: np.ndarray  # joints at the first pose, on the branch the move was checked on
+    tracked: bool = True  # differential IK, rolled out, follows it (motion.tracks)
 
     @property
     def end(self) -> float:
@@ -420,7 +421,7 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
         schedule = _schedule(move, g, jaws, t0)
         if tracks(arm, schedule):
             return schedule
-        first = first or schedule
+        first = first or dc.replace(schedule, tracked=False)
     return first
 
 

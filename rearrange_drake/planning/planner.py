@@ -153,17 +153,30 @@ def palm_clear(labels: dict):
     name -> label in `labels`) at both ends of its move, keeps off the footprints of the
     neighbours taller than its underside where they stand (a cup beside a knife: the palm
     landed on the cup and held the fingers above the knife's handle)."""
-    catalogue = load_catalogue()
-
     def clear(name, frm, to, where) -> bool:
-        for pose in (frm, to):
-            palm, underside = palm_footprint(labels[name], pose)
-            for other, at in where.items():
-                if (other != name and catalogue[labels[other]].height() > underside - PALM_MARGIN
-                        and obbs_overlap(palm, _footprint(labels[other], at), 0.0)):
-                    return False
-        return True
+        others = [(labels[other], at) for other, at in where.items() if other != name]
+        return not any(palm_blocked(labels[name], pose, others) for pose in (frm, to))
     return clear
+
+
+def palm_fits(moves) -> bool:
+    """Whether a goal layout leaves the palm room at every place: moves (label, pick, place),
+    each place clear, as palm_clear sees it, of the others' places. A layout that puts a cup
+    beside where a fork is set down would have the palm land on the cup, whatever the order
+    (imagination prefers layouts that fit)."""
+    places = [(label, place) for label, _, place in moves]
+    return not any(palm_blocked(label, place, places[:k] + places[k + 1:])
+                   for k, (label, place) in enumerate(places))
+
+
+def palm_blocked(label: str, pose, others) -> bool:
+    """Whether the palm, coming down on a `label` object at pose (x, y, yaw), meets one of
+    others ((label, pose) pairs): its footprint overlaps one taller than the palm's underside
+    (less PALM_MARGIN)."""
+    catalogue = load_catalogue()
+    palm, underside = palm_footprint(label, pose)
+    return any(catalogue[other].height() > underside - PALM_MARGIN
+               and obbs_overlap(palm, _footprint(other, at), 0.0) for other, at in others)
 
 
 def _with_arms(order_moves, labels, by_name, turned, reach) -> tuple[list, tuple | None]:

@@ -23,12 +23,12 @@ def no_goal(reason: str = "nothing observed yet") -> GoalScene:
 
 class ImaginationSystem(LeafSystem):
     def __init__(self, imaginer, segmenter, spec, seed: int = 0,
-                 reach=lambda pick_xy, place_xy: True, doable=None,
+                 reach=lambda pick_xy, place_xy: True, doable=None, fits=None,
                  period: float = UPDATE_PERIOD, timer: StageTimer | None = None):
         super().__init__()
         self._timer = timer or StageTimer()
         self._imaginer, self._segmenter, self._spec = imaginer, segmenter, spec
-        self._seed, self._reach, self._doable = seed, reach, doable
+        self._seed, self._reach, self._doable, self._fits = seed, reach, doable, fits
         self._observation = self.DeclareAbstractInputPort("observation",
                                                           AbstractValue.Make(object()))
         self._goal = self.DeclareAbstractState(AbstractValue.Make(no_goal()))
@@ -53,7 +53,7 @@ class ImaginationSystem(LeafSystem):
             rng = np.random.default_rng([self._seed, int(attempts)])
             with self._timer.stage("imagination"):
                 new = imagine_goal(obs, self._imaginer, self._segmenter, self._spec, rng,
-                                   self._reach, self._doable)
+                                   self._reach, self._doable, self._fits)
             counters.SetAtIndex(1, attempts + 1)
         else:
             new = no_goal(obs.error or "nothing on the table to tidy")

@@ -63,6 +63,7 @@ class MoveRecord:
     pick: tuple = ()  # the object's (x, y, yaw) where it was picked
     place: tuple = ()  # and where it was to go
     waited: float = 0.0  # s the move was held at its checkpoints for the arm to arrive
+    tracked: bool = True  # its schedule is one differential IK follows (motion.tracks)
 
 
 @dc.dataclass(frozen=True)
@@ -430,7 +431,7 @@ class LfdTrajectorySource(LeafSystem):
                              schedule.width_trajectory())
         record = MoveRecord(ex.round, move.object_index, move.label, move.arm, move.buffer,
                             t, schedule.end, None, tuple(map(tuple, schedule.path_xy)),
-                            tuple(move.pick), tuple(move.place))
+                            tuple(move.pick), tuple(move.place), tracked=schedule.tracked)
         region = work_region([*points, *schedule.path_xy])
         busy = Busy(move.arm, schedule.end, schedule.t_lift, len(ex.records), region, schedule)
         ex = ex.with_command(move.arm, command)
