@@ -159,10 +159,11 @@ def make_arm_model(name: str, kind: ArmKind | str, X_WB: RigidTransform,
     with_grasp = {b.name() for b in plant.GetBodiesWeldedTo(grasp.body())}
     surfaces = {b: p for b, p in _cylinder_surfaces(plant, scene_graph, model).items()
                 if b not in with_grasp}
+    limits = _working_limits(plant, model, kind)
     return ArmModel(name, kind, plant, model, grasp, X_WB, home,
                     _cylinder_samples(plant, scene_graph, model), surfaces,
                     frozenset(plant.get_body(b).name() for b in moving),
-                    _working_limits(plant, model, kind), joint_margins(plant, model, kind))
+                    limits, joint_margins(plant, model, kind, limits))
 
 
 def _working_limits(plant, model, kind: ArmKind) -> tuple[np.ndarray, np.ndarray]:
@@ -179,13 +180,13 @@ JOINT_MARGIN = 0.07  # rad: IK stays this far inside a revolute joint's limits
 PRISMATIC_MARGIN = 0.01  # m: and this far inside a prismatic joint's
 
 
-def joint_margins(plant, model, kind: ArmKind) -> np.ndarray:
+def joint_margins(plant, model, kind: ArmKind, limits) -> np.ndarray:
     """Per joint, how far inside its limits IK keeps: JOINT_MARGIN for revolute joints
     (TIAGo's soft limits sit 0.07 rad inside the hard ones; differential IK needs room to
     track), PRISMATIC_MARGIN for prismatic ones (0.07 m of TIAGo's 0.29 m torso working range,
     taken off both ends, left no IK for a remote 0.34 m from its shoulder), never more than a
-    quarter of the range."""
-    lower, upper = _working_limits(plant, model, kind)
+    quarter of the range (limits: the working limits, (lower, upper))."""
+    lower, upper = limits
     margins = np.empty(len(lower))
     for name in kind.joints:
         joint = plant.GetJointByName(name, model)

@@ -53,7 +53,8 @@ class Reach:
 
     def carriers(self, label: str, pick, place) -> list[str]:
         """The arms that reach both ends and can follow the whole move in one grasp (the
-        jaws turning on the way, no joint at a limit): motion.plan_jaws, as execution runs it."""
+        jaws turning on the way, no joint at a limit): motion.plan_move, whose jaw plans
+        execution chooses from (motion.schedule_move)."""
         return [a for a in self.arms_for(label, pick, place) if self._carries(a, label, pick, place)]
 
     def _carries(self, arm: str, label: str, pick, place) -> bool:
