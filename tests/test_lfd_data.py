@@ -132,6 +132,22 @@ def test_tp_promp_splits_recover_training_frames():
                                        atol=1e-6)
 
 
+@needs_tp
+def test_pooled_reference_never_trains_on_the_demonstration_or_its_copies():
+    from rearrange_drake.bench.lfd_tp_promp import distinct_demonstrations, pooled_training_sets
+    from rearrange_drake.lfd.tp_promp_data import base_id, load_splits
+    demos = distinct_demonstrations(load_splits(TP_PROMP / "sweeping.mat", 4))
+    assert len({d.name for d in demos}) == len(demos) == 36  # 12 motions, 2 copies each
+    rng = np.random.default_rng(0)
+    for held in demos:
+        sets = pooled_training_sets(demos, held, 2, rng)
+        assert [label for label, _ in sets] == ["all", "6", "6", "12", "12", "24", "24"]
+        assert len(sets[0][1]) == 33
+        for label, train in sets:
+            assert all(base_id(d.name) != base_id(held.name) for d in train)
+            assert label == "all" or len({d.name for d in train}) == int(label)
+
+
 def _bench(tmp_path, *args):
     path = tmp_path / "out.json"
     result = subprocess.run([sys.executable, "-m", "rearrange_drake", "bench", *args, "--json",
@@ -149,6 +165,10 @@ def test_bench_lfd_tp_promp_small(tmp_path):
         assert np.isfinite(m[key]) and m[key] > 0
     assert m["promp_shoot_mean_mm"] > m["ours_shoot_mean_mm"]
     assert res["targets"]["ours_shoot_mean_mm"]["value"] == 40
+    # The reference learning curve is reported beside the protocol, without targets.
+    assert m["pooled_shoot_demonstrations"] >= 7 and np.isfinite(m["pooled6_shoot_mean_mm"])
+    assert np.isfinite(m["pooled_all_sweep_dtw_mm"])
+    assert not any(k.startswith("pooled") for k in res["targets"])
 
 
 @needs_paper

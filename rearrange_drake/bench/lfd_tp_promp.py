@@ -11,13 +11,19 @@ separates shape from timing). Methods:
 
 `sweep71` repeats sweeping over the 71 splits whose training set holds no augmented copy of
 the test demonstration. The held-out trajectory is only ever used for scoring.
+
+Reference, outside the protocol: how far more demonstrations would take our method. Each
+distinct demonstration of a file is predicted (ours, from its own frames) from n others drawn
+from all the file's demonstrations (never itself or an augmented copy of it), n = 6, 12, 24
+and all of them (`pooled{n}_...`, `pooled_all_...`). It uses data the protocol withholds, so
+it is printed apart and carries no target.
 """
 
 from pathlib import Path
 
 import numpy as np
 
-from rearrange_drake.bench import result, target
+from rearrange_drake.bench import BenchArgumentError, result, target
 
 # Paper Table 4 (mean over splits, mm), printed beside ours.
 PAPER = {
@@ -32,6 +38,7 @@ TARGETS = {  # issue 5: ours must reach these (mm)
     "ours_shoot_dtw_mm": 20, "ours_sweep_dtw_mm": 45,
 }
 POINTS = ("start", "end", "mean", "dtw")
+POOLED_SIZES = (6, 12, 24)  # training-set sizes of the reference learning curve (and all)
 
 
 def add_arguments(parser) -> None:
@@ -40,13 +47,22 @@ def add_arguments(parser) -> None:
     parser.add_argument("--splits", type=int, default=100, help="use the first N splits")
     parser.add_argument("--states", type=int, default=2,
                         help="Gaussians per model (6 demonstrations of 23 points support few)")
+    parser.add_argument("--pooled-draws", type=int, default=5,
+                        help="random training sets per demonstration and size in the reference "
+                             "learning curve (0: only the one with all demonstrations)")
+
+
+def _config(states: int):
+    from rearrange_drake.lfd.relevance import LfdConfig
+
+    return LfdConfig(n_states=states, fit_points=1000, max_iter=100, tol=1e-6)
 
 
 def _predict(method: str, split4, split2, states: int) -> np.ndarray:
     from rearrange_drake.lfd.promp import ProMP
-    from rearrange_drake.lfd.relevance import LfdConfig, generate_path
+    from rearrange_drake.lfd.relevance import generate_path
 
-    config = LfdConfig(n_states=states, fit_points=1000, max_iter=100, tol=1e-6)
+    config = _config(states)
     if method == "ours":
         return generate_path(split4.train, split4.test_frames, split4.test_t, config).path
     if method == "tpgmm":
@@ -55,15 +71,64 @@ def _predict(method: str, split4, split2, states: int) -> np.ndarray:
     return ProMP().fit([d.x for d in split4.train]).mean(split4.test_t)
 
 
+def distinct_demonstrations(splits) -> list:
+    """Every demonstration that trains some split, once (by id), in id order."""
+    by_name = {}
+    for split in splits:
+        for demo in split.train:
+            by_name.setdefault(demo.name, demo)
+    return [by_name[name] for name in sorted(by_name)]
+
+
+def pooled_training_sets(demos, held, draws: int, rng) -> list[tuple[str, list]]:
+    """(size label, training demonstrations) for predicting `held` in the reference: all the
+    others, then `draws` random sets of each size in POOLED_SIZES smaller than that. Neither
+    `held` nor an augmented copy of it (the same base id) is ever among them."""
+    from rearrange_drake.lfd.tp_promp_data import base_id
+
+    others = [d for d in demos if base_id(d.name) != base_id(held.name)]
+    sets = [("all", others)]
+    sets += [(str(n), [others[i] for i in rng.choice(len(others), n, replace=False)])
+             for n in POOLED_SIZES if n < len(others) for _ in range(draws)]
+    return sets
+
+
+def pooled_errors(demos, states: int, draws: int, seed: int = 0) -> dict[str, list[dict]]:
+    """The reference learning curve: size label ("6", ..., "all") -> the path errors of ours
+    predicting each demonstration from n of the others (augmented copies of it excluded)."""
+    from rearrange_drake.lfd.metrics import path_errors
+    from rearrange_drake.lfd.relevance import generate_path
+
+    rng = np.random.default_rng(seed)
+    config = _config(states)
+    errors = {}
+    for held in demos:
+        for label, train in pooled_training_sets(demos, held, draws, rng):
+            path = generate_path(train, held.frames, held.t, config).path
+            errors.setdefault(label, []).append(path_errors(path, held.x))
+    return errors
+
+
+def _summarise(errors: list[dict], prefix: str, metrics: dict) -> None:
+    for point in POINTS:
+        values = [e[point] for e in errors]
+        metrics[f"{prefix}_{point}_mm"] = float(np.mean(values))
+        metrics[f"{prefix}_{point}_sd_mm"] = float(np.std(values))
+
+
 def run(args) -> dict:
     from rearrange_drake.lfd.metrics import path_errors
     from rearrange_drake.lfd.tp_promp_data import load_splits
 
+    if args.pooled_draws < 0:
+        raise BenchArgumentError(f"--pooled-draws {args.pooled_draws}: must be 0 or more")
     data = Path(args.data)
-    cases, errors = [], {}  # errors[(method, task)] -> list of dicts
+    cases, errors, pooled = [], {}, {}  # errors[(method, task)] -> list of dicts
     for task, file in (("shoot", "shooting.mat"), ("sweep", "sweeping.mat")):
         four = load_splits(data / file, 4)[:args.splits]
         two = load_splits(data / file, 2)[:args.splits]
+        pooled[task] = pooled_errors(distinct_demonstrations(four), args.states,
+                                     args.pooled_draws)
         for s4, s2 in zip(four, two):
             for method in ("ours", "tpgmm", "promp"):
                 e = path_errors(_predict(method, s4, s2, args.states), s4.truth)
@@ -76,10 +141,7 @@ def run(args) -> dict:
                               **{f"{k}_mm": round(v, 3) for k, v in e.items()}})
     metrics = {}
     for (method, task), es in sorted(errors.items()):
-        for point in POINTS:
-            values = [e[point] for e in es]
-            metrics[f"{method}_{task}_{point}_mm"] = float(np.mean(values))
-            metrics[f"{method}_{task}_{point}_sd_mm"] = float(np.std(values))
+        _summarise(es, f"{method}_{task}", metrics)
     metrics["sweep71_splits"] = len(errors.get(("ours", "sweep71"), []))
     targets = {k: target(metrics[k], "<=", v) for k, v in TARGETS.items() if k in metrics}
     for task in ("shoot", "sweep"):  # ours better than both baselines on every figure
@@ -89,6 +151,11 @@ def run(args) -> dict:
             metrics[f"ours_minus_best_baseline_{task}_{point}_mm"] = metrics[key] - best_baseline
             targets[f"ours_minus_best_baseline_{task}_{point}_mm"] = target(
                 metrics[key] - best_baseline, "<=", 0.0)
+    for task, curve in pooled.items():  # after the protocol's figures: no targets
+        for label, es in curve.items():
+            _summarise(es, f"pooled{label}_{task}" if label != "all" else f"pooled_all_{task}",
+                       metrics)
+        metrics[f"pooled_{task}_demonstrations"] = len(curve["all"])
     return result("lfd-tp-promp", metrics, targets, cases)
 
 
@@ -104,5 +171,14 @@ def report(res: dict) -> str:
             paper = PAPER.get(method if method != "ours" else "paper_method", {}).get(task)
             ref = " / ".join(f"{v:.1f}" for v in paper) if paper else ""
             lines.append(f"{method:14s}  {task:6s} {row}   | {ref}")
+    lines.append("reference, outside the protocol: ours from n of all the file's other "
+                 "demonstrations")
+    for task in ("shoot", "sweep"):
+        for label in (*map(str, POOLED_SIZES), "_all"):
+            prefix = f"pooled{label}_{task}"
+            if f"{prefix}_mean_mm" in m:
+                row = "  ".join(f"{m[f'{prefix}_{p}_mm']:6.1f}" for p in POINTS)
+                size = label.strip("_")
+                lines.append(f"{'n = ' + size:14s}  {task:6s} {row}")
     return "\n".join(lines)
 

@@ -48,7 +48,8 @@ def _fit_frame(local: np.ndarray, world: np.ndarray) -> TaskFrame:
     return frame_from_homogeneous(H)
 
 
-def _base_id(identifier) -> str:
+def base_id(identifier) -> str:
+    """The demonstration an augmented copy (id ending `_0`, `_1`) was made from."""
     return re.sub(r"_\d+$", "", str(identifier).strip())
 
 
@@ -71,6 +72,6 @@ def load_splits(path, n_frames: int = 4) -> list[Split]:
             train.append(Demonstration(t.copy(), world, frames, str(s.train_ID[m]).strip()))
         hts = s.HTs_test_tp_pmp
         test_frames = [frame_from_homogeneous(hts[j]) for j in range(n_frames)]
-        copy = _base_id(s.test_ID) in {_base_id(i) for i in s.train_ID}
+        copy = base_id(s.test_ID) in {base_id(i) for i in s.train_ID}
         splits.append(Split(k, train, test_frames, t, np.asarray(s.test_traj_global, float), copy))
     return splits
