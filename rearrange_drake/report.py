@@ -11,7 +11,7 @@ from pydrake.math import RollPitchYaw
 
 from rearrange_drake.models import load_catalogue
 
-REPORT_VERSION = 2
+REPORT_VERSION = 3  # 3: robots lose max_joint_error_from_home_rad (arms end parked, not home)
 
 
 def object_pose_record(station, plant_context, name: str) -> dict:
@@ -46,8 +46,7 @@ class RunReport:
             robots.append({"name": arm.name, "kind": arm.kind.kind,
                            "base_xyz": [round(float(v), 6) for v in arm.X_WB.translation()],
                            "home": [round(float(v), 6) for v in arm.home],
-                           "final_q": [round(float(v), 6) for v in q],
-                           "max_joint_error_from_home_rad": float(np.abs(q - arm.home).max())})
+                           "final_q": [round(float(v), 6) for v in q]})
         objects = []
         for name, label in station.object_labels.items():
             objects.append({"name": name, "class": label,
@@ -80,9 +79,12 @@ class RunReport:
                  f"{len(self.objects)} object(s)",
                  f"simulated {self.sim_time_s:.2f} s in {self.wall_time_s:.1f} s wall "
                  f"(real-time factor {self.realtime_factor:.2f})"]
-        lines += [f"  {r['name']} ({r['kind']}): max joint error from home "
-                  f"{r['max_joint_error_from_home_rad']:.2e} rad" for r in self.robots]
         ex = self.execution
+        for r in self.robots:
+            moves = [m for m in (ex or {}).get("moves", []) if m["arm"] == r["name"]]
+            busy = sum(m["t_end"] - m["t_start"] for m in moves)
+            lines.append(f"  {r['name']} ({r['kind']}): {len(moves)} move(s), {busy:.1f} s "
+                         f"moving")
         if ex:
             lines.append(f"goal: {'imagined' if ex['goal_valid'] else 'none'}"
                          + (f" ({ex['goal_reason']})" if ex['goal_reason'] else "")

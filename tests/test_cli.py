@@ -25,6 +25,8 @@ def test_run_writes_report_image_and_replay(path, tmp_path):
     assert str(out / "report.json") in result.stdout  # the summary says where the files are
     report = json.loads((out / "report.json").read_text())
     assert report["sim_time_s"] == pytest.approx(0.3)
+    for robot in report["robots"]:  # per arm, what it did (nothing yet at 0.3 s)
+        assert f"{robot['name']} ({robot['kind']}): 0 move(s), 0.0 s moving" in result.stdout
     assert {"initial.png", "final.png", "paths.png", "replay.html", "report.json"} <= \
         set(report["files"])
     assert all((out / f).exists() for f in report["files"])
