@@ -232,8 +232,10 @@ def make_station(scenario: Scenario, meshcat: Meshcat | None = None) -> Station:
         builder.ExportOutput(plant.get_state_output_port(arm.model),
                              f"{arm.name}.state_estimated")
 
+        # The jaws' desired rate is differentiated at the plant's step, not Drake's default
+        # 0.05 s: held that long, a rate carried the fingers 3 mm past a release width.
         wsg = builder.AddSystem(SchunkWsgPositionController(
-            default_force_limit=GRIPPER_FORCE_LIMIT))
+            time_step=dt, default_force_limit=GRIPPER_FORCE_LIMIT))
         wsg.set_name(f"{arm.name}.gripper_controller")
         builder.Connect(plant.get_state_output_port(arm.gripper), wsg.get_state_input_port())
         builder.Connect(wsg.get_generalized_force_output_port(),

@@ -100,3 +100,58 @@ def test_gripper_lifts_object_without_slip(robot, label, xy, yaw_deg):
     assert z1 - z0 == pytest.approx(LIFT, abs=0.01), f"lifted {z1 - z0:.3f} m"
     assert slip < 0.002, f"slipped {slip * 1000:.1f} mm in the gripper"
     assert jaw == pytest.approx(cls.grasp.width, abs=0.01)  # closed on the object, not empty
+
+
+@pytest.mark.parametrize("robot,label,xy,yaw_deg", [
+    (UR3, "cell phone", [0.10, -0.10], 90.0),
+    (TIAGO, "apple", [0.0, 0.12], 0.0),
+], ids=["ur3-cell_phone", "tiago-apple"])
+def test_jaws_let_go_without_opening_past_the_release_width(robot, label, xy, yaw_deg):
+    """A move's jaw command (MoveSchedule.width_trajectory) closes on the object and lets go:
+    the fingers must not fly past the release width (a neighbour may stand a few mm beyond it).
+    With a jump in the command they went 3 mm past, to the full stroke."""
+    from rearrange_drake.planning.motion import JAW_MOVE_TIME, RELEASE_MARGIN, MoveSchedule
+    scenario = scenario_from_dict({"robots": [robot],
+                                   "objects": [{"label": label, "xy": xy, "yaw_deg": yaw_deg}]})
+    station = make_station(scenario)
+    spec = scenario.robots[0]
+    arm = make_arm_model(spec.name, spec.kind, base_pose(spec))
+    cls = load_catalogue()[label]
+    yaw = np.radians(yaw_deg)
+    gxy = grasp_point_xy(cls, xy, yaw)
+    grasp = [gxy[0], gxy[1], TABLE_HEIGHT + fingertip_height(cls)]
+    above = [gxy[0], gxy[1], grasp[2] + 0.12]
+    q_above = solve_top_down(arm, above, closing_yaw(yaw), arm.home)
+    down = _waypoints(arm, above, grasp, closing_yaw(yaw), q_above)
+    times = [0.0, 2.0] + list(2.0 + np.linspace(0, 1.5, len(down) + 1)[1:])
+    t_close = times[-1]
+    t_open = t_close + 1.2
+    t_end = t_open + 1.0
+    times.append(t_end)
+    q_traj = PiecewisePolynomial.FirstOrderHold(
+        times, np.array([arm.home, q_above] + down + [down[-1]]).T)
+    release = cls.grasp.width + RELEASE_MARGIN
+    schedule = MoveSchedule([0.0, t_end], [RigidTransform()] * 2, [0.0, t_close, t_open],
+                            [cls.grasp.width + 0.03, 0.0, release], np.zeros((2, 2)), t_open,
+                            np.asarray(q_above))
+    builder = DiagramBuilder()
+    builder.AddSystem(station.diagram)
+    q_source = builder.AddSystem(TrajectorySource(q_traj))
+    w_source = builder.AddSystem(TrajectorySource(schedule.width_trajectory()))
+    builder.Connect(q_source.get_output_port(), station.diagram.GetInputPort(f"{spec.name}.position"))
+    builder.Connect(w_source.get_output_port(),
+                    station.diagram.GetInputPort(f"{spec.name}.gripper_width"))
+    simulator = Simulator(builder.Build())
+    context = simulator.get_mutable_context()
+    jaws = station.diagram.GetOutputPort(f"{spec.name}.gripper_state")
+    station_context = station.diagram.GetMyContextFromRoot(context)
+    simulator.Initialize()
+    simulator.AdvanceTo(t_open)
+    assert jaws.Eval(station_context)[0] == pytest.approx(cls.grasp.width, abs=0.005)  # held
+    widest = 0.0
+    for t in np.arange(t_open, t_end, 0.005):
+        simulator.AdvanceTo(t)
+        widest = max(widest, jaws.Eval(station_context)[0])
+    assert widest - release < 0.0015, f"jaws opened {1000 * (widest - release):.1f} mm past"
+    assert jaws.Eval(station_context)[0] == pytest.approx(release, abs=0.001)
+    assert t_open + JAW_MOVE_TIME < t_end

@@ -36,6 +36,9 @@ MIN_JERK_PEAK = 1.875  # peak over mean speed of a minimum-jerk profile
 SET_DOWN_HEIGHT = 0.02  # m: descents slow down this high above the grasp and the release
 SET_DOWN_SLOWDOWN = 2.0  # and takes this many times its usual duration from there
 GRIP_TIME = 0.8  # s to close, or open, with the arm still
+JAW_MOVE_TIME = 0.4  # s: each change of the jaw command is a smooth step this long (at rest at
+# both ends, within GRIP_TIME): a jump, or a ramp's corner, kicked the fingers open past the
+# release width, the right one onto a neighbour 3 mm away
 OPEN = 0.085
 CLOSED = 0.0
 JAW_MARGIN = 0.03  # m: around an object the jaws open only its grasp width plus this, so the
@@ -80,8 +83,16 @@ class MoveSchedule:
                           width_times=[t + dt for t in self.width_times], t_lift=self.t_lift + dt)
 
     def width_trajectory(self) -> PiecewisePolynomial:
-        return PiecewisePolynomial.ZeroOrderHold(self.width_times + [self.width_times[-1] + 1],
-                                                 np.array([self.widths + [self.widths[-1]]]))
+        """The jaw command: widths[0] from width_times[0], then from each later width time a
+        smooth step (JAW_MOVE_TIME, zero rate at both ends) to the next width."""
+        times, values = [self.width_times[0]], [self.widths[0]]
+        for t, width in zip(self.width_times[1:], self.widths[1:]):
+            times += [t, t + JAW_MOVE_TIME]
+            values += [values[-1], width]
+        times.append(times[-1] + 1.0)
+        values.append(values[-1])
+        return PiecewisePolynomial.CubicHermite(times, np.array([values]),
+                                                np.zeros((1, len(times))))
 
 
 @dc.dataclass(frozen=True)
