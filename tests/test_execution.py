@@ -130,6 +130,31 @@ def test_embedding_in_a_users_diagram():
     assert goal.valid and len(goal.slots) == 4
 
 
+def test_differential_ik_is_asked_for_no_motion_during_joint_transits():
+    """While a joint-space transit drives the arm, differential IK (its output unused) is set
+    to where the arm is: a target ahead of it made Drake warn "stuck" ten times a TIAGo run."""
+    from rearrange_drake.run import build_simulation
+    from rearrange_drake.scenario import load_scenario
+    from conftest import ROOT
+
+    station, rearrangement, _, simulator = build_simulation(
+        load_scenario(ROOT / "scenarios" / "fruit_desk_tiago.yaml"))
+    context = simulator.get_mutable_context()
+    source_context = rearrangement.source.GetMyContextFromRoot(context)
+    plant_context = station.plant.GetMyContextFromRoot(context)
+    arm = rearrangement.arms["tiago"]
+    transit = 0
+    for t in np.arange(0.05, 1.5, 0.05):  # the first park is a joint transit
+        simulator.AdvanceTo(t)
+        if not rearrangement.source.GetOutputPort("tiago.use_joint_command").Eval(source_context):
+            continue
+        transit += 1
+        q = station.plant.GetPositions(plant_context, station.arms["tiago"].model)
+        desired = rearrangement.source.GetOutputPort("tiago.X_WG_desired").Eval(source_context)
+        assert desired.IsNearlyEqualTo(arm.grasp_pose(q), 1e-9)
+    assert transit >= 10
+
+
 def test_an_empty_goal_slot_is_reported_not_done(ur3):
     objects = [_obj(0, "fork", (-0.05, -0.18), math.pi / 2)]
     slots = [GoalSlot("fork", (-0.05, -0.18), math.pi / 2), GoalSlot("fork", (0.05, -0.18),

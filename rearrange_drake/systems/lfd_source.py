@@ -190,7 +190,8 @@ class LfdTrajectorySource(LeafSystem):
             nq = arm.plant.num_positions()
             self.DeclareAbstractOutputPort(
                 f"{name}.X_WG_desired", lambda: AbstractValue.Make(RigidTransform()),
-                lambda c, o, a=name: o.set_value(self._pose(c, a)), prerequisites_of_calc=ticket)
+                lambda c, o, a=name: o.set_value(self._pose(c, a)),
+                prerequisites_of_calc=ticket | {self._arm_state[name].ticket()})
             self.DeclareVectorOutputPort(
                 f"{name}.joint_command", nq, lambda c, o, a=name: o.SetFromVector(
                     self._joints(c, a)), prerequisites_of_calc=ticket)
@@ -216,9 +217,12 @@ class LfdTrajectorySource(LeafSystem):
         return command.joint is not None and context.get_time() < command.joint_end
 
     def _pose(self, context, arm) -> RigidTransform:
-        if self._joint_mode(context, arm):  # where the transit has the arm: differential IK
-            # follows the robot meanwhile, and is not asked to jump to the pose after it
-            return self._arms[arm].grasp_pose(self._joints(context, arm))
+        if self._joint_mode(context, arm):  # where the arm is: differential IK follows the
+            # robot meanwhile, asked for no motion (a target ahead of it, across a limit, made
+            # it warn "stuck" while its output went unused)
+            model = self._arms[arm]
+            q = self._arm_state[arm].Eval(context)[:model.plant.num_positions()]
+            return model.grasp_pose(q)
         pose = self.execution(context).command(arm).pose
         return RigidTransform(pose.GetPose(_clamp(context.get_time(), pose)).GetAsMatrix4())
 
