@@ -141,11 +141,11 @@ def test_pooled_reference_never_trains_on_the_demonstration_or_its_copies():
     rng = np.random.default_rng(0)
     for held in demos:
         sets = pooled_training_sets(demos, held, 2, rng)
-        assert [label for label, _ in sets] == ["all", "6", "6", "12", "12", "24", "24"]
+        assert [label for label, _ in sets] == ["all", "n6", "n6", "n12", "n12", "n24", "n24"]
         assert len(sets[0][1]) == 33
         for label, train in sets:
             assert all(base_id(d.name) != base_id(held.name) for d in train)
-            assert label == "all" or len({d.name for d in train}) == int(label)
+            assert label == "all" or len({d.name for d in train}) == int(label[1:])
 
 
 def _bench(tmp_path, *args):
@@ -166,7 +166,7 @@ def test_bench_lfd_tp_promp_small(tmp_path):
     assert m["promp_shoot_mean_mm"] > m["ours_shoot_mean_mm"]
     assert res["targets"]["ours_shoot_mean_mm"]["value"] == 40
     # The reference learning curve is reported beside the protocol, without targets.
-    assert m["pooled_shoot_demonstrations"] >= 7 and np.isfinite(m["pooled6_shoot_mean_mm"])
+    assert m["pooled_shoot_demonstrations"] >= 7 and np.isfinite(m["pooled_n6_shoot_mean_mm"])
     assert np.isfinite(m["pooled_all_sweep_dtw_mm"])
     assert not any(k.startswith("pooled") for k in res["targets"])
 

@@ -15,7 +15,7 @@ the test demonstration. The held-out trajectory is only ever used for scoring.
 Reference, outside the protocol: how far more demonstrations would take our method. Each
 distinct demonstration of a file is predicted (ours, from its own frames) from n others drawn
 from all the file's demonstrations (never itself or an augmented copy of it), n = 6, 12, 24
-and all of them (`pooled{n}_...`, `pooled_all_...`). It uses data the protocol withholds, so
+and all of them (`pooled_n{n}_...`, `pooled_all_...`). It uses data the protocol withholds, so
 it is printed apart and carries no target.
 """
 
@@ -88,13 +88,13 @@ def pooled_training_sets(demos, held, draws: int, rng) -> list[tuple[str, list]]
 
     others = [d for d in demos if base_id(d.name) != base_id(held.name)]
     sets = [("all", others)]
-    sets += [(str(n), [others[i] for i in rng.choice(len(others), n, replace=False)])
+    sets += [(f"n{n}", [others[i] for i in rng.choice(len(others), n, replace=False)])
              for n in POOLED_SIZES if n < len(others) for _ in range(draws)]
     return sets
 
 
 def pooled_errors(demos, states: int, draws: int, seed: int = 0) -> dict[str, list[dict]]:
-    """The reference learning curve: size label ("6", ..., "all") -> the path errors of ours
+    """The reference learning curve: size label ("n6", ..., "all") -> the path errors of ours
     predicting each demonstration from n of the others (augmented copies of it excluded)."""
     from rearrange_drake.lfd.metrics import path_errors
     from rearrange_drake.lfd.relevance import generate_path
@@ -153,8 +153,7 @@ def run(args) -> dict:
                 metrics[key] - best_baseline, "<=", 0.0)
     for task, curve in pooled.items():  # after the protocol's figures: no targets
         for label, es in curve.items():
-            _summarise(es, f"pooled{label}_{task}" if label != "all" else f"pooled_all_{task}",
-                       metrics)
+            _summarise(es, f"pooled_{label}_{task}", metrics)
         metrics[f"pooled_{task}_demonstrations"] = len(curve["all"])
     return result("lfd-tp-promp", metrics, targets, cases)
 
@@ -174,11 +173,10 @@ def report(res: dict) -> str:
     lines.append("reference, outside the protocol: ours from n of all the file's other "
                  "demonstrations")
     for task in ("shoot", "sweep"):
-        for label in (*map(str, POOLED_SIZES), "_all"):
-            prefix = f"pooled{label}_{task}"
+        for size in (*POOLED_SIZES, "all"):
+            prefix = f"pooled_{'n' if size != 'all' else ''}{size}_{task}"
             if f"{prefix}_mean_mm" in m:
                 row = "  ".join(f"{m[f'{prefix}_{p}_mm']:6.1f}" for p in POINTS)
-                size = label.strip("_")
-                lines.append(f"{'n = ' + size:14s}  {task:6s} {row}")
+                lines.append(f"{f'n = {size}':14s}  {task:6s} {row}")
     return "\n".join(lines)
 
