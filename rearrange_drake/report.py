@@ -95,7 +95,9 @@ class RunReport:
                              f"position error mean {ex['position_error_cm_mean']:.2f} cm, "
                              f"max {ex['position_error_cm_max']:.2f} cm; yaw error mean "
                              f"{ex['yaw_error_rad_mean']:.4f} rad; bystanders moved at most "
-                             f"{ex['bystander_disturbance_mm_max']:.1f} mm")
+                             f"{ex['bystander_disturbance_mm_max']:.1f} mm; "
+                             f"{ex['collisions_total']} unplanned arm contact(s), pushing at "
+                             f"most {ex['collision_push_mm_max']:.1f} mm")
         if self.observation:
             seen = [o["class"] for o in self.observation["objects"]]
             lines.append(f"perception ({self.observation['backend']}): {len(seen)} object(s) "
@@ -131,14 +133,18 @@ def _is_move_of(record, obj: dict) -> bool:
         _matches(record.place, obj["final"]["xyz"])
 
 
-def collisions(touches, records, objects) -> list[dict]:
-    """Arm-object contacts that no move explains: per (arm, object), the first and last time
-    and the number of samples.
+def collisions(touches, records, objects, edges=()) -> list[dict]:
+    """Arm-object contacts that no move explains: per (arm, object), the first and last time,
+    the number of samples, and how far those contacts pushed the object (pushed_mm, the most
+    of any one contact).
 
     Samples (t, arm, object, x, y) are grouped into episodes (consecutive samples of the same
     pair); an episode is the arm's own work if, when it began, that arm was running a move of
     an object of this class that picked it up from within MOVE_MATCH of where it then stood,
-    or was putting it down there (contact may begin at the grasp, or at the release)."""
+    or was putting it down there (contact may begin at the grasp, or at the release). An
+    episode's push runs from the edge (the contact log's (t, arm, object, x, y) of the update
+    before a contact began, or after it ended) just before it to the one just after it, or,
+    without edges, from its first sample to its last."""
     names = {o["name"]: o["class"] for o in objects}
     episodes: dict = {}
     for t, arm, name, x, y in touches:
@@ -150,13 +156,26 @@ def collisions(touches, records, objects) -> list[dict]:
             runs[-1]["samples"] += 1
         else:
             runs.append({"t_first": t, "t_last": t, "samples": 1, "xy": (x, y)})
+        runs[-1]["xy_last"] = (x, y)
     out = []
     for (arm, name), runs in episodes.items():
         hits = [e for e in runs if not _explained(e, arm, names[name], records)]
         if hits:
+            pair = [(t, (x, y)) for t, a, n, x, y in edges if (a, n) == (arm, name)]
             out.append({"arm": arm, "object": name, "t_first": hits[0]["t_first"],
-                        "t_last": hits[-1]["t_last"], "samples": sum(e["samples"] for e in hits)})
+                        "t_last": hits[-1]["t_last"], "samples": sum(e["samples"] for e in hits),
+                        "pushed_mm": round(max(_pushed(e, pair) for e in hits), 2)})
     return out
+
+
+def _pushed(episode: dict, edges) -> float:
+    """mm the object moved over a contact episode: from the last edge at or before its first
+    sample to the first edge at or after its last one (else its first and last samples)."""
+    before = [xy for t, xy in edges if t <= episode["t_first"]]
+    after = [xy for t, xy in edges if t >= episode["t_last"]]
+    start = before[-1] if before else episode["xy"]
+    end = after[0] if after else episode["xy_last"]
+    return 1000 * math.hypot(end[0] - start[0], end[1] - start[1])
 
 
 def _explained(episode: dict, arm: str, label: str, records) -> bool:
@@ -170,7 +189,7 @@ CONTACT_GRACE = 0.5  # s after a move ends in which its arm may still brush its 
 
 
 def execution_record(report: RunReport, scenario, goal, plan, execution, last_observation,
-                     touches=()) -> dict:
+                     touches=(), edges=()) -> dict:
     """Per object: its goal slot (the imagined layout, matched to where objects ended), final
     pose from the plant and as last observed, errors (yaw modulo symmetry), tolerance; and the
     moves, rounds, retries, what could not be moved, and how far bystanders were pushed."""
@@ -235,7 +254,8 @@ def execution_record(report: RunReport, scenario, goal, plan, execution, last_ob
         "yaw_error_rad_mean": float(np.mean(yaw)) if yaw else float("nan"),
         "yaw_error_rad_max": float(np.max(yaw)) if yaw else float("nan"),
         "bystander_disturbance_mm_max": 1000 * max(bystanders) if bystanders else 0.0,
-        "collisions": (hits := collisions(touches, records, rows)),
+        "collisions": (hits := collisions(touches, records, rows, edges)),
         "collisions_total": len(hits),
+        "collision_push_mm_max": max((h["pushed_mm"] for h in hits), default=0.0),
         "arm_contact_samples": len(touches),  # every (t, arm, object) contact sampled
     }

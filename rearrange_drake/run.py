@@ -196,8 +196,10 @@ def run_scenario(scenario: Scenario, out_dir, progress: Progress | None = None) 
     last = rearrangement.perception.GetOutputPort("observation").Eval(
         rearrangement.perception.GetMyContextFromRoot(context))
     ex = rearrangement.source.execution(source_context)
-    touches = contacts.samples(contacts.GetMyContextFromRoot(context))
-    report.execution = execution_record(report, scenario, goal, plan, ex, last, touches)
+    contact_context = contacts.GetMyContextFromRoot(context)
+    report.execution = execution_record(report, scenario, goal, plan, ex, last,
+                                        contacts.samples(contact_context),
+                                        contacts.edges(contact_context))
     # Wall time per stage inside the simulation; the rest of it is physics and control.
     stages = rearrangement.timer.record()
     inside = sum(v["s"] for v in stages.values())

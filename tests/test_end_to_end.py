@@ -90,6 +90,13 @@ def test_contacts_no_move_explains_are_collisions():
     assert set(hits) == {("ur3", "cup_0"), ("ur3", "fork_0"), ("tiago", "fork_0")}
     assert hits[("ur3", "cup_0")]["samples"] == 2
     assert hits[("ur3", "fork_0")]["t_first"] == 12.0 and hits[("ur3", "fork_0")]["samples"] == 1
+    assert hits[("ur3", "cup_0")]["pushed_mm"] == 0.0  # its samples: no edges given
+    # With the contact log's edges, a push is measured from just before the contact to just
+    # after it (the object moves between samples: here 12 mm, all of it unsampled).
+    edges = [(3.95, "ur3", "cup_0", 0.3, 0.0), (4.1, "ur3", "cup_0", 0.312, 0.0)]
+    hits = {(h["arm"], h["object"]): h for h in collisions(touches, [move], [fork, cup], edges)}
+    assert hits[("ur3", "cup_0")]["pushed_mm"] == pytest.approx(12.0)
+    assert hits[("ur3", "fork_0")]["pushed_mm"] == 0.0
 
 
 def test_random_tables_are_valid_scenarios_of_three_to_six_objects():

@@ -17,6 +17,7 @@ from rearrange_drake.planning.arm_model import make_arm_model, solve_top_down
 from rearrange_drake.planning.grasp import closing_yaw, fingertip_height, grasp_point_xy
 from rearrange_drake.scenario import scenario_from_dict
 from rearrange_drake.station import GRIPPER_OPEN, base_pose, make_station
+from rearrange_drake.systems.contact_log import make_contact_log
 
 UR3 = {"kind": "ur3", "base_xyz": [0.0, -0.42, 0.75], "base_yaw_deg": 90}
 TIAGO = {"kind": "tiago", "base_xyz": [0.0, 0.62, 0.0], "base_yaw_deg": -90}
@@ -141,6 +142,9 @@ def test_jaws_let_go_without_opening_past_the_release_width(robot, label, xy, ya
     builder.Connect(q_source.get_output_port(), station.diagram.GetInputPort(f"{spec.name}.position"))
     builder.Connect(w_source.get_output_port(),
                     station.diagram.GetInputPort(f"{spec.name}.gripper_width"))
+    contacts = builder.AddSystem(make_contact_log(station))
+    for port in ("contact_results", "query_object", "body_poses"):
+        builder.Connect(station.diagram.GetOutputPort(port), contacts.GetInputPort(port))
     simulator = Simulator(builder.Build())
     context = simulator.get_mutable_context()
     jaws = station.diagram.GetOutputPort(f"{spec.name}.gripper_state")
@@ -155,3 +159,12 @@ def test_jaws_let_go_without_opening_past_the_release_width(robot, label, xy, ya
     assert widest - release < 0.0015, f"jaws opened {1000 * (widest - release):.1f} mm past"
     assert jaws.Eval(station_context)[0] == pytest.approx(release, abs=0.001)
     assert t_open + JAW_MOVE_TIME < t_end
+    # The contact log saw the grasp, and where the object stood just before it and just after
+    # the jaws let go (its edges), which is where it was put: the jaws pushed it nowhere.
+    log_context = contacts.GetMyContextFromRoot(context)
+    touched = [s for s in contacts.samples(log_context) if s[1] == spec.name]
+    edges = [e for e in contacts.edges(log_context) if e[1] == spec.name]
+    assert touched and len(edges) == 2
+    assert edges[0][0] < touched[0][0] <= touched[-1][0] < edges[1][0] < t_end
+    for edge in edges:
+        assert np.hypot(edge[3] - xy[0], edge[4] - xy[1]) < 0.003

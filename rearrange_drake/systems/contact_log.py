@@ -3,7 +3,9 @@
 Inputs: contact_results, query_object and body_poses (the station's ports of those names).
 Every period it reads the plant's contacts (point pairs and hydroelastic surfaces) and appends
 a sample (t, arm, object, x, y) for each arm-object pair in contact, with where the object is.
-The report compares these samples with the moves (report.collisions).
+It also keeps edges: where the object stood at the update before a pair's contact began and
+at the first update after it ended, so the report can say how far a contact pushed it (the
+object moves between samples). The report compares these with the moves (report.collisions).
 """
 
 import dataclasses as dc
@@ -21,7 +23,10 @@ PERIOD = 0.05  # s between samples
 
 @dc.dataclass(frozen=True)
 class ContactSamples(SharedValue):
-    samples: tuple = ()  # ((t, arm name, object name, x, y), ...)
+    samples: tuple = ()  # ((t, arm name, object name, x, y), ...) in contact
+    edges: tuple = ()  # ((t, arm, object, x, y), ...) the update before a contact, and after
+    touching: frozenset = frozenset()  # (arm, object) pairs in contact at the last update
+    last: tuple = ()  # (t, {object: (x, y)}) at the last update
 
 
 def make_contact_log(station, period: float = PERIOD) -> "ArmContactLog":
@@ -49,7 +54,13 @@ class ArmContactLog(LeafSystem):
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._update)
 
     def samples(self, context) -> tuple:
-        return context.get_abstract_state(self._log).get_value().samples
+        return self._value(context).samples
+
+    def edges(self, context) -> tuple:
+        return self._value(context).edges
+
+    def _value(self, context) -> ContactSamples:
+        return context.get_abstract_state(self._log).get_value()
 
     def _pairs(self, context):
         """(body index, body index) of every contact now."""
@@ -71,12 +82,18 @@ class ArmContactLog(LeafSystem):
             for x, y in ((a, b), (b, a)):
                 if x in self._arm_bodies and y in self._object_bodies:
                     found.add((self._arm_bodies[x], self._object_bodies[y]))
-        if found:
-            t = round(context.get_time(), 3)
-            poses = self._poses.Eval(context)
-            where = {obj: poses[index].translation()
-                     for index, obj in self._object_bodies.items()}
-            new = self.samples(context) + tuple(
-                (t, arm, obj, round(float(where[obj][0]), 4), round(float(where[obj][1]), 4))
-                for arm, obj in sorted(found))
-            state.get_mutable_abstract_state(self._log).set_value(ContactSamples(new))
+        log = self._value(context)
+        t = round(context.get_time(), 3)
+        poses = self._poses.Eval(context)
+        where = {obj: (round(float(poses[i].translation()[0]), 4),
+                       round(float(poses[i].translation()[1]), 4))
+                 for i, obj in self._object_bodies.items()}
+        samples = log.samples + tuple((t, arm, obj, *where[obj]) for arm, obj in sorted(found))
+        edges = log.edges
+        if log.last:
+            t_last, where_last = log.last
+            edges += tuple((t_last, arm, obj, *where_last[obj])
+                           for arm, obj in sorted(found - log.touching))
+        edges += tuple((t, arm, obj, *where[obj]) for arm, obj in sorted(log.touching - found))
+        state.get_mutable_abstract_state(self._log).set_value(
+            ContactSamples(samples, edges, frozenset(found), (t, where)))
