@@ -114,10 +114,11 @@ def test_e2e_summary_pools_objects_and_takes_medians():
         "setup": "ur3", "objects": n, "within_tolerance": within, "position_error_cm": pos,
         "yaw_error_rad": [0.001] * n, "no_goal": 0, "unmovable": 0, "buffer_moves": 0,
         "rounds": 1, "grasp_retries": 0, "bystander_disturbance_mm": 0.0, "wall_s": wall,
-        "realtime_factor": 1.0}
+        "realtime_factor": 1.0, "collision_push_mm": wall / 100}
     m = _summary([case(4, 4, [0.1] * 4, 60.0), case(4, 3, [0.1, 0.1, 0.1, 2.0], 80.0),
                   case(3, 3, [0.2] * 3, 30.0)])
     assert m["within_tolerance_share"] == pytest.approx(10 / 11)
     assert m["position_error_cm_max"] == 2.0
     assert m["wall_s_4_objects_median"] == 70.0  # the 3-object run does not count
+    assert m["collision_push_mm_max"] == 0.8
     assert math.isnan(_summary([])["position_error_cm_mean"])
