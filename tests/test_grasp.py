@@ -40,7 +40,11 @@ def _waypoints(arm, start_xyz, end_xyz, yaw, q_seed, n=4):
     (UR3, "cell phone", [0.10, -0.10], 90.0),
     (TIAGO, "apple", [0.0, 0.12], 0.0),
     (TIAGO, "remote", [-0.10, 0.10], 135.0),
-], ids=["ur3-fork", "ur3-cell_phone", "tiago-apple", "tiago-remote"])
+    (UR3, "spoon", [0.0, -0.12], 20.0),
+    (UR3, "knife", [0.05, -0.10], 60.0),
+    (TIAGO, "spoon", [-0.05, 0.10], 135.0),
+], ids=["ur3-fork", "ur3-cell_phone", "tiago-apple", "tiago-remote", "ur3-spoon", "ur3-knife",
+        "tiago-spoon"])
 def test_gripper_lifts_object_without_slip(robot, label, xy, yaw_deg):
     scenario = scenario_from_dict({"robots": [robot],
                                    "objects": [{"label": label, "xy": xy, "yaw_deg": yaw_deg}]})

@@ -105,3 +105,19 @@ def test_object_footprints_are_centred_on_their_frame():
         from rearrange_drake.models import _part_corners_xy
         xs = [x for p in cls.parts for x, _ in _part_corners_xy(p)]
         assert abs(max(xs) + min(xs)) < 2e-3, cls.name
+
+
+def test_grasp_points_lie_on_the_handle_near_the_centre_of_mass():
+    """Thin objects are held by a few newtons: grasped 3.7 cm from its centre of mass a spoon
+    turned 0.6 rad in the jaws when lifted, swung into an orange and landed upside down."""
+    for cls in load_catalogue().values():
+        plant = MultibodyPlant(1e-3)
+        model = new_parser(plant).AddModels(url=cls.url)[0]
+        plant.Finalize()
+        com = plant.GetBodyByName("body", model).default_com()
+        assert np.hypot(*(com[:2] - np.asarray(cls.grasp.xy))) <= 0.012, cls.name
+        handles = [p for p in cls.parts if p.role == "handle"]
+        if handles:
+            lo = min(p.xyz[0] - p.size[0] / 2 for p in handles)
+            hi = max(p.xyz[0] + p.size[0] / 2 for p in handles)
+            assert lo <= cls.grasp.xy[0] <= hi, f"{cls.name}: grasp point off its handle"

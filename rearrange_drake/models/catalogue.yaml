@@ -39,7 +39,7 @@ knife:
   mass: 0.06
   symmetry: none
   has_handle: true
-  grasp: {xy: [-0.055, 0.0], height: 0.006, width: 0.020}
+  grasp: {xy: [-0.030, 0.0], height: 0.006, width: 0.020}
   parts:
     - {role: handle, shape: box, size: [0.100, 0.020, 0.012], xyz: [-0.055, 0.0, 0.006], rgba: [0.10, 0.10, 0.12, 1]}
     - {role: body, shape: box, size: [0.110, 0.022, 0.004], xyz: [0.050, 0.0, 0.002], rgba: [0.80, 0.80, 0.84, 1]}
@@ -49,7 +49,7 @@ spoon:
   mass: 0.05
   symmetry: none
   has_handle: true
-  grasp: {xy: [-0.035, 0.0], height: 0.006, width: 0.018}
+  grasp: {xy: [-0.008, 0.0], height: 0.006, width: 0.018}
   parts:
     - {role: handle, shape: box, size: [0.100, 0.018, 0.012], xyz: [-0.035, 0.0, 0.006], rgba: [0.10, 0.35, 0.70, 1]}
     - {role: body, shape: box, size: [0.026, 0.010, 0.006], xyz: [0.028, 0.0, 0.003], rgba: [0.78, 0.78, 0.82, 1]}
@@ -60,7 +60,7 @@ scissors:
   mass: 0.08
   symmetry: none
   has_handle: true
-  grasp: {xy: [-0.055, 0.0], height: 0.006, width: 0.050}
+  grasp: {xy: [-0.040, 0.0], height: 0.006, width: 0.050}
   collision_shapes:
     - {shape: box, size: [0.060, 0.050, 0.010], xyz: [-0.055, 0.0, 0.005]}
     - {shape: box, size: [0.110, 0.016, 0.006], xyz: [0.030, 0.0, 0.003]}
