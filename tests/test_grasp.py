@@ -35,6 +35,24 @@ def _waypoints(arm, start_xyz, end_xyz, yaw, q_seed, n=4):
     return qs
 
 
+def _one_object(robot, label, xy, yaw_deg):
+    """A station with one arm and one object, the arm's control plant, the object's class and
+    yaw, its grasp point, a point 12 cm above it and IK there."""
+    scenario = scenario_from_dict({"robots": [robot],
+                                   "objects": [{"label": label, "xy": xy, "yaw_deg": yaw_deg}]})
+    station = make_station(scenario)
+    spec = scenario.robots[0]
+    arm = make_arm_model(spec.name, spec.kind, base_pose(spec))
+    cls = load_catalogue()[label]
+    yaw = np.radians(yaw_deg)
+    gxy = grasp_point_xy(cls, xy, yaw)
+    grasp = [gxy[0], gxy[1], TABLE_HEIGHT + fingertip_height(cls)]
+    above = [gxy[0], gxy[1], grasp[2] + 0.12]
+    q_above = solve_top_down(arm, above, closing_yaw(yaw), arm.home)
+    assert q_above is not None
+    return station, spec, arm, cls, yaw, grasp, above, q_above
+
+
 @pytest.mark.parametrize("robot,label,xy,yaw_deg", [
     (UR3, "fork", [0.0, -0.12], 20.0),
     (UR3, "cell phone", [0.10, -0.10], 90.0),
@@ -46,19 +64,8 @@ def _waypoints(arm, start_xyz, end_xyz, yaw, q_seed, n=4):
 ], ids=["ur3-fork", "ur3-cell_phone", "tiago-apple", "tiago-remote", "ur3-spoon", "ur3-knife",
         "tiago-spoon"])
 def test_gripper_lifts_object_without_slip(robot, label, xy, yaw_deg):
-    scenario = scenario_from_dict({"robots": [robot],
-                                   "objects": [{"label": label, "xy": xy, "yaw_deg": yaw_deg}]})
-    station = make_station(scenario)
-    spec = scenario.robots[0]
-    arm = make_arm_model(spec.name, spec.kind, base_pose(spec))
-    cls = load_catalogue()[label]
-    yaw = np.radians(yaw_deg)
-    gxy = grasp_point_xy(cls, xy, yaw)
-    grasp = [gxy[0], gxy[1], TABLE_HEIGHT + fingertip_height(cls)]
-    above = [gxy[0], gxy[1], grasp[2] + 0.12]
-    lifted = [gxy[0], gxy[1], grasp[2] + LIFT]
-    q_above = solve_top_down(arm, above, closing_yaw(yaw), arm.home)
-    assert q_above is not None
+    station, spec, arm, cls, yaw, grasp, above, q_above = _one_object(robot, label, xy, yaw_deg)
+    lifted = [grasp[0], grasp[1], grasp[2] + LIFT]
     down = _waypoints(arm, above, grasp, closing_yaw(yaw), q_above)
     up = _waypoints(arm, grasp, lifted, closing_yaw(yaw), down[-1])
 
@@ -116,17 +123,7 @@ def test_jaws_let_go_without_opening_past_the_release_width(robot, label, xy, ya
     the fingers must not fly past the release width (a neighbour may stand a few mm beyond it).
     With a jump in the command they went 3 mm past, to the full stroke."""
     from rearrange_drake.planning.motion import JAW_MOVE_TIME, RELEASE_MARGIN, MoveSchedule
-    scenario = scenario_from_dict({"robots": [robot],
-                                   "objects": [{"label": label, "xy": xy, "yaw_deg": yaw_deg}]})
-    station = make_station(scenario)
-    spec = scenario.robots[0]
-    arm = make_arm_model(spec.name, spec.kind, base_pose(spec))
-    cls = load_catalogue()[label]
-    yaw = np.radians(yaw_deg)
-    gxy = grasp_point_xy(cls, xy, yaw)
-    grasp = [gxy[0], gxy[1], TABLE_HEIGHT + fingertip_height(cls)]
-    above = [gxy[0], gxy[1], grasp[2] + 0.12]
-    q_above = solve_top_down(arm, above, closing_yaw(yaw), arm.home)
+    station, spec, arm, cls, yaw, grasp, above, q_above = _one_object(robot, label, xy, yaw_deg)
     down = _waypoints(arm, above, grasp, closing_yaw(yaw), q_above)
     times = [0.0, 2.0] + list(2.0 + np.linspace(0, 1.5, len(down) + 1)[1:])
     t_close = times[-1]
