@@ -80,6 +80,11 @@ def distinct_demonstrations(splits) -> list:
     return [by_name[name] for name in sorted(by_name)]
 
 
+def pooled_label(size) -> str:
+    """The learning curve's name for a training-set size: "n6", ..., or "all"."""
+    return "all" if size == "all" else f"n{size}"
+
+
 def pooled_training_sets(demos, held, draws: int, rng) -> list[tuple[str, list]]:
     """(size label, training demonstrations) for predicting `held` in the reference: all the
     others, then `draws` random sets of each size in POOLED_SIZES smaller than that. Neither
@@ -87,8 +92,8 @@ def pooled_training_sets(demos, held, draws: int, rng) -> list[tuple[str, list]]
     from rearrange_drake.lfd.tp_promp_data import base_id
 
     others = [d for d in demos if base_id(d.name) != base_id(held.name)]
-    sets = [("all", others)]
-    sets += [(f"n{n}", [others[i] for i in rng.choice(len(others), n, replace=False)])
+    sets = [(pooled_label("all"), others)]
+    sets += [(pooled_label(n), [others[i] for i in rng.choice(len(others), n, replace=False)])
              for n in POOLED_SIZES if n < len(others) for _ in range(draws)]
     return sets
 
@@ -174,7 +179,7 @@ def report(res: dict) -> str:
                  "demonstrations")
     for task in ("shoot", "sweep"):
         for size in (*POOLED_SIZES, "all"):
-            prefix = f"pooled_{'n' if size != 'all' else ''}{size}_{task}"
+            prefix = f"pooled_{pooled_label(size)}_{task}"
             if f"{prefix}_mean_mm" in m:
                 row = "  ".join(f"{m[f'{prefix}_{p}_mm']:6.1f}" for p in POINTS)
                 lines.append(f"{f'n = {size}':14s}  {task:6s} {row}")

@@ -220,9 +220,7 @@ class LfdTrajectorySource(LeafSystem):
         if self._joint_mode(context, arm):  # where the arm is: differential IK follows the
             # robot meanwhile, asked for no motion (a target ahead of it, across a limit, made
             # it warn "stuck" while its output went unused)
-            model = self._arms[arm]
-            q = self._arm_state[arm].Eval(context)[:model.plant.num_positions()]
-            return model.grasp_pose(q)
+            return self._arms[arm].grasp_pose(self._q(arm, context))
         pose = self.execution(context).command(arm).pose
         return RigidTransform(pose.GetPose(_clamp(context.get_time(), pose)).GetAsMatrix4())
 
