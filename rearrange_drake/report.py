@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 from pydrake.math import RollPitchYaw
 
+from rearrange_drake.geometry import yaw_error
+from rearrange_drake.imagination.matching import assign
 from rearrange_drake.models import load_catalogue
 
 REPORT_VERSION = 3  # 3: robots lose max_joint_error_from_home_rad (arms end parked, not home)
@@ -193,51 +195,17 @@ def execution_record(report: RunReport, scenario, goal, plan, execution, last_ob
     """Per object: its goal slot (the imagined layout, matched to where objects ended), final
     pose from the plant and as last observed, errors (yaw modulo symmetry), tolerance; and the
     moves, rounds, retries, what could not be moved, and how far bystanders were pushed."""
-    from rearrange_drake.geometry import yaw_error
-    from rearrange_drake.imagination.matching import assign
-    catalogue = load_catalogue()
-    tol = scenario.execution
-    objects = report.objects
-    finals = [(o["class"], o["final"]["xyz"][:2], o["final"]["yaw"]) for o in objects]
-    slots = [(s.label, s.xy, s.yaw) for s in goal.slots]
-    match = assign(finals, slots) if goal.valid else [-1] * len(objects)
-    observed = [(o.label, o.xy, o.yaw) for o in last_observation.objects]
-    seen = assign(finals, observed) if observed else [-1] * len(objects)
-    records = execution.records
-    rows, pos, yaw = [], [], []
-    for o, j, k in zip(objects, match, seen):
-        row = {"name": o["name"], "class": o["class"], "initial": o["initial"],
-               "final": o["final"], "goal": None, "within_tolerance": False}
-        if k >= 0:
-            ob = last_observation.objects[k]
-            row["final_observed"] = {"xy": [round(ob.xy[0], 5), round(ob.xy[1], 5)],
-                                     "yaw": round(ob.yaw, 5)}
-        if j >= 0:
-            s = goal.slots[j]
-            e_pos = math.hypot(o["final"]["xyz"][0] - s.xy[0], o["final"]["xyz"][1] - s.xy[1])
-            e_yaw = yaw_error(o["final"]["yaw"], s.yaw, catalogue[o["class"]].symmetry_period())
-            row.update(goal={"xy": [round(s.xy[0], 5), round(s.xy[1], 5)], "yaw": round(s.yaw, 5)},
-                       position_error_m=round(e_pos, 5), yaw_error_rad=round(e_yaw, 5),
-                       within_tolerance=bool(e_pos <= tol.position_tolerance and
-                                             e_yaw <= tol.yaw_tolerance))
-            pos.append(e_pos)
-            yaw.append(e_yaw)
-        moved = math.hypot(o["final"]["xyz"][0] - o["initial"]["xyz"][0],
-                           o["final"]["xyz"][1] - o["initial"]["xyz"][1])
-        row["moved_m"] = round(moved, 5)
-        mine = [r for r in records if r.label == o["class"] and _is_move_of(r, o)]
-        row["arms"] = sorted({r.arm for r in mine})
-        row["bystander"] = not mine
-        rows.append(row)
-    # Bystanders: objects no move picked up; how far the arms pushed them.
-    bystanders = [r["moved_m"] for r in rows if r["bystander"]]
+    rows, pos, yaw = object_rows(report.objects, goal, execution.records, last_observation,
+                                 scenario.execution)
+    bystanders = [r["moved_m"] for r in rows if r["bystander"]]  # objects no move picked up
+    hits = collisions(touches, execution.records, rows, edges)
     return {
         "goal_valid": goal.valid, "goal_reason": goal.reason, "prompt": goal.prompt,
         "tidiness": round(goal.tidiness, 4),
         "candidates": [dc.asdict(c) for c in goal.candidates],
         "rounds": execution.round, "grasp_retries": execution.retries,
         "arms_together_s": round(_together(execution.records), 3),
-        "end": execution.reason or execution.phase,
+        "end": execution.reason or execution.phase.value,
         "moves": [{"round": r.round, "class": r.label, "arm": r.arm, "buffer": r.buffer,
                    "t_start": round(r.t_start, 3), "t_end": round(r.t_end, 3),
                    "waited_s": round(r.waited, 3), "grasped": r.grasped,
@@ -254,8 +222,48 @@ def execution_record(report: RunReport, scenario, goal, plan, execution, last_ob
         "yaw_error_rad_mean": float(np.mean(yaw)) if yaw else float("nan"),
         "yaw_error_rad_max": float(np.max(yaw)) if yaw else float("nan"),
         "bystander_disturbance_mm_max": 1000 * max(bystanders) if bystanders else 0.0,
-        "collisions": (hits := collisions(touches, records, rows, edges)),
+        "collisions": hits,
         "collisions_total": len(hits),
         "collision_push_mm_max": max((h["pushed_mm"] for h in hits), default=0.0),
         "arm_contact_samples": len(touches),  # every (t, arm, object) contact sampled
     }
+
+
+def object_rows(objects, goal, records, last_observation, tolerance) -> tuple[list, list, list]:
+    """One row per object of report.objects: initial and final poses, its goal slot (the
+    layout matched to where the objects ended), the final pose as last observed, errors and
+    whether they are within `tolerance` (the scenario's execution section), how far it moved,
+    which arms moved it; bystander: no move picked it up. With the rows, the position (m) and
+    yaw (rad) errors of the objects that have a goal, unrounded."""
+    catalogue = load_catalogue()
+    finals = [(o["class"], o["final"]["xyz"][:2], o["final"]["yaw"]) for o in objects]
+    slots = [(s.label, s.xy, s.yaw) for s in goal.slots]
+    match = assign(finals, slots) if goal.valid else [-1] * len(objects)
+    observed = [(o.label, o.xy, o.yaw) for o in last_observation.objects]
+    seen = assign(finals, observed) if observed else [-1] * len(objects)
+    rows, pos, yaw = [], [], []
+    for o, j, k in zip(objects, match, seen):
+        row = {"name": o["name"], "class": o["class"], "initial": o["initial"],
+               "final": o["final"], "goal": None, "within_tolerance": False}
+        if k >= 0:
+            ob = last_observation.objects[k]
+            row["final_observed"] = {"xy": [round(ob.xy[0], 5), round(ob.xy[1], 5)],
+                                     "yaw": round(ob.yaw, 5)}
+        if j >= 0:
+            s = goal.slots[j]
+            e_pos = math.hypot(o["final"]["xyz"][0] - s.xy[0], o["final"]["xyz"][1] - s.xy[1])
+            e_yaw = yaw_error(o["final"]["yaw"], s.yaw, catalogue[o["class"]].symmetry_period())
+            row.update(goal={"xy": [round(s.xy[0], 5), round(s.xy[1], 5)], "yaw": round(s.yaw, 5)},
+                       position_error_m=round(e_pos, 5), yaw_error_rad=round(e_yaw, 5),
+                       within_tolerance=bool(e_pos <= tolerance.position_tolerance and
+                                             e_yaw <= tolerance.yaw_tolerance))
+            pos.append(e_pos)
+            yaw.append(e_yaw)
+        moved = math.hypot(o["final"]["xyz"][0] - o["initial"]["xyz"][0],
+                           o["final"]["xyz"][1] - o["initial"]["xyz"][1])
+        row["moved_m"] = round(moved, 5)
+        mine = [r for r in records if r.label == o["class"] and _is_move_of(r, o)]
+        row["arms"] = sorted({r.arm for r in mine})
+        row["bystander"] = not mine
+        rows.append(row)
+    return rows, pos, yaw

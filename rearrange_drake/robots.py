@@ -1,10 +1,14 @@
-"""The arms the station can carry: models, joints, home postures, PD gains and rough reach.
+"""The robots: arm kinds (models, joints, home postures, PD gains, rough reach) and the
+parallel gripper every arm carries. The one home of every robot and gripper constant.
 
-Pure data (no Drake): the scenario validates against it and the station builds from it.
+Pure data and arithmetic (no Drake): the scenario validates against it, the station builds from
+it, motion plans with it.
 """
 
 import dataclasses as dc
 import math
+
+import numpy as np
 
 
 @dc.dataclass(frozen=True)
@@ -75,3 +79,55 @@ TIAGO = ArmKind(
 )
 
 ARM_KINDS = {arm.kind: arm for arm in (UR3, TIAGO)}
+
+
+def shoulder_xy(kind: ArmKind, base_xyz, base_yaw_deg: float) -> np.ndarray:
+    """World xy of the shoulder of an arm of `kind` mounted at base_xyz, turned base_yaw_deg."""
+    yaw = math.radians(base_yaw_deg)
+    c, s = math.cos(yaw), math.sin(yaw)
+    sx, sy, _ = kind.shoulder_xyz
+    return np.array([base_xyz[0] + c * sx - s * sy, base_xyz[1] + s * sx + c * sy])
+
+
+def arms_reaching(robots, xy) -> list[str]:
+    """Names of the robots (each with .kind, .name, .base_xyz, .base_yaw_deg, as a scenario's
+    RobotSpec) whose rough reach band (ArmKind.reach) holds the table point xy."""
+    names = []
+    for robot in robots:
+        kind = ARM_KINDS[robot.kind]
+        lo, hi = kind.reach
+        d = float(np.linalg.norm(np.asarray(xy[:2]) - shoulder_xy(kind, robot.base_xyz,
+                                                                   robot.base_yaw_deg)))
+        if lo <= d <= hi:
+            names.append(robot.name)
+    return names
+
+
+def one_arm_reaches(robots, a, b) -> bool:
+    """Whether some robot's rough reach band holds both table points (a pick and a place)."""
+    return bool(set(arms_reaching(robots, a)) & set(arms_reaching(robots, b)))
+
+
+@dc.dataclass(frozen=True)
+class Gripper:
+    """The parallel-jaw gripper every arm carries (its model, models/grippers/
+    parallel_gripper.sdf, is generated from these figures by tools/generate_models.py)."""
+    url: str
+    stroke: float  # m: the jaws' full opening
+    force_limit: float  # N the jaws' controller squeezes with at most
+    palm_size: tuple[float, float, float]  # m: across and along the closing axis, thickness
+    finger_size: tuple[float, float, float]  # m: across and along the closing axis, length
+
+    @property
+    def palm_above_fingertips(self) -> float:
+        """How high the palm's underside is above the fingertips (m): the fingers' length."""
+        return self.finger_size[2]
+
+
+GRIPPER = Gripper(
+    url="package://rearrange_drake/grippers/parallel_gripper.sdf",
+    stroke=0.085,
+    force_limit=40.0,  # Drake's SchunkWsgPositionController default
+    palm_size=(0.05, 0.125, 0.04),
+    finger_size=(0.022, 0.010, 0.060),
+)

@@ -1,5 +1,6 @@
 """run_scenario: build the station, simulate, and write the run's outputs into a folder."""
 
+import contextlib
 import math
 import shutil
 import sys
@@ -13,6 +14,8 @@ from pydrake.geometry import Meshcat
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
+from rearrange_drake.models import TABLE_HEIGHT
+from rearrange_drake.rearrangement import Rearrangement, add_rearrangement
 from rearrange_drake.report import RunReport, execution_record, object_pose_record
 from rearrange_drake.scenario import Scenario
 from rearrange_drake.station import Station, make_station
@@ -61,21 +64,11 @@ def color_image_array(station: Station, station_context) -> np.ndarray:
     return np.array(image.data, copy=True)[:, :, :3]
 
 
-def perceive(station: Station, station_context):
-    """The scenario's perception backend on the station camera's current frame."""
-    from rearrange_drake.perception.observe import make_segmenter, observe
-    from rearrange_drake.perception.table import PerceptionError
-    from rearrange_drake.scene import SceneObservation
-
-    port = lambda name: np.array(station.diagram.GetOutputPort(name).Eval(station_context).data)
-    segmenter = make_segmenter(station.scenario.perception, station.label_classes())
-    camera = station.camera_model()
-    rgb = port("camera.color_image")
-    try:
-        return observe(rgb, port("camera.depth_image"), camera, segmenter,
-                       port("camera.label_image"), keep_masks=False)
-    except PerceptionError as e:
-        return SceneObservation((), 0, 0.0, camera, float("nan"), None, str(e))
+def perceive(rearrangement: Rearrangement, root_context):
+    """What the scenario's perception backend sees in the camera's current frame: the
+    PerceptionSystem's own capture, outside its request loop (capture id 0)."""
+    perception = rearrangement.perception
+    return perception.capture(perception.GetMyContextFromRoot(root_context), 0)
 
 
 def observation_record(obs, backend: str) -> dict:
@@ -94,7 +87,6 @@ ARM_COLOURS = [(230, 60, 40), (40, 110, 230), (40, 170, 70), (200, 120, 20)]
 def draw_paths(rgb: np.ndarray, camera, execution) -> np.ndarray:
     """The carried LfD paths over the initial image: one colour per arm, a dot at each pick,
     a ring at each place, buffer moves dashed."""
-    from rearrange_drake.models import TABLE_HEIGHT
     out = np.ascontiguousarray(rgb.copy())
     arms = sorted({r.arm for r in execution.records})
     for record in execution.records:
@@ -121,7 +113,6 @@ def write_png(path: Path, rgb: np.ndarray) -> None:
 def build_simulation(scenario: Scenario, meshcat=None):
     """The station, the rearrangement wired around it and an arm contact log, in one diagram:
     (station, rearrangement, contact log, Simulator), the arms' differential IK initialised."""
-    from rearrange_drake.rearrangement import add_rearrangement
     station = make_station(scenario, meshcat=meshcat)
     builder = DiagramBuilder()
     builder.AddSystem(station.diagram)
@@ -136,7 +127,7 @@ def build_simulation(scenario: Scenario, meshcat=None):
 
 
 def run_scenario(scenario: Scenario, out_dir, progress: Progress | None = None) -> RunReport:
-    """Simulates a validated scenario and writes report.json, initial.png and replay.html.
+    """Simulates a validated scenario and writes report.json, the images and replay.html.
 
     Files are written to a temporary folder beside `out_dir` and moved in at the end, so an
     interrupted run never leaves a half-written output behind.
@@ -147,28 +138,63 @@ def run_scenario(scenario: Scenario, out_dir, progress: Progress | None = None) 
     wall_start = time.perf_counter()
 
     progress.stage("build station")
-    t = time.perf_counter()
-    meshcat = Meshcat() if scenario.outputs.replay else None
-    station, rearrangement, contacts, simulator = build_simulation(scenario, meshcat)
+    with _timed(timings, "build_s"):
+        meshcat = Meshcat() if scenario.outputs.replay else None
+        station, rearrangement, contacts, simulator = build_simulation(scenario, meshcat)
     context = simulator.get_mutable_context()
     station_context = station.diagram.GetMyContextFromRoot(context)
     plant_context = station.plant.GetMyContextFromRoot(context)
-    timings["build_s"] = time.perf_counter() - t
 
     progress.stage("render initial image")
-    t = time.perf_counter()
-    initial_rgb = color_image_array(station, station_context)
-    initial_poses = {name: object_pose_record(station, plant_context, name)
-                     for name in station.objects}
-    timings["render_s"] = time.perf_counter() - t
+    with _timed(timings, "render_s"):
+        initial_rgb = color_image_array(station, station_context)
+        initial_poses = {name: object_pose_record(station, plant_context, name)
+                         for name in station.objects}
 
     progress.stage(f"perceive ({scenario.perception.backend})")
-    t = time.perf_counter()
-    observation = perceive(station, station_context)
-    timings["perceive_s"] = time.perf_counter() - t
+    with _timed(timings, "perceive_s"):
+        observation = perceive(rearrangement, context)
 
-    duration = scenario.simulation.duration
-    t = time.perf_counter()
+    with _timed(timings, "simulate_s"):
+        _simulate(simulator, station, rearrangement, scenario.simulation.duration, progress)
+    final_rgb = color_image_array(station, station_context)
+
+    progress.stage("write outputs")
+    report = RunReport.from_run(scenario, station, plant_context, initial_poses,
+                                sim_time=context.get_time(), timings=timings)
+    report.observation = observation_record(observation, scenario.perception.backend)
+    goal = _output(rearrangement.imagination, "goal", context)
+    report.execution = execution_record(
+        report, scenario, goal, _output(rearrangement.planner, "plan", context),
+        rearrangement.source.execution(rearrangement.source.GetMyContextFromRoot(context)),
+        _output(rearrangement.perception, "observation", context),
+        *_contact_log(contacts, context))
+    report.execution.update(_stage_seconds(rearrangement.timer, timings["simulate_s"]))
+    images = {"initial.png": initial_rgb, "final.png": final_rgb}
+    if goal.image is not None:
+        images["imagined.png"] = goal.image
+    images["paths.png"] = draw_paths(initial_rgb, station.camera_model(),
+                                     rearrangement.source.execution(
+                                         rearrangement.source.GetMyContextFromRoot(context)))
+    _write_outputs(out_dir, report, images, station, meshcat, wall_start)
+    return report
+
+
+@contextlib.contextmanager
+def _timed(timings: dict, key: str):
+    """Adds the wall seconds of the block to timings[key]."""
+    start = time.perf_counter()
+    try:
+        yield
+    finally:
+        timings[key] = time.perf_counter() - start
+
+
+def _simulate(simulator, station: Station, rearrangement: Rearrangement, duration: float,
+              progress: Progress) -> None:
+    """Advances until execution is done or `duration` simulated seconds have passed, in
+    PROGRESS_STEP steps, recording the replay if the station has a visualizer."""
+    context = simulator.get_mutable_context()
     simulator.Initialize()
     if station.visualizer is not None:
         station.visualizer.StartRecording(False)
@@ -178,46 +204,42 @@ def run_scenario(scenario: Scenario, out_dir, progress: Progress | None = None) 
     for k in range(1, steps + 1):
         simulator.AdvanceTo(min(duration, k * PROGRESS_STEP))
         ex = rearrangement.source.execution(source_context)
-        progress.sim(context.get_time(), duration, f"{ex.phase}, round {ex.round}, "
+        progress.sim(context.get_time(), duration, f"{ex.phase.value}, round {ex.round}, "
                      f"{len(ex.records)} move(s)")
-        if ex.phase == "done":
+        if ex.done:
             break
-    timings["simulate_s"] = time.perf_counter() - t
-    final_rgb = color_image_array(station, station_context)
 
-    progress.stage("write outputs")
-    report = RunReport.from_run(scenario, station, plant_context, initial_poses,
-                                sim_time=context.get_time(), timings=timings)
-    report.observation = observation_record(observation, scenario.perception.backend)
-    goal = rearrangement.imagination.GetOutputPort("goal").Eval(
-        rearrangement.imagination.GetMyContextFromRoot(context))
-    plan = rearrangement.planner.GetOutputPort("plan").Eval(
-        rearrangement.planner.GetMyContextFromRoot(context))
-    last = rearrangement.perception.GetOutputPort("observation").Eval(
-        rearrangement.perception.GetMyContextFromRoot(context))
-    ex = rearrangement.source.execution(source_context)
-    contact_context = contacts.GetMyContextFromRoot(context)
-    report.execution = execution_record(report, scenario, goal, plan, ex, last,
-                                        contacts.samples(contact_context),
-                                        contacts.edges(contact_context))
-    # Wall time per stage inside the simulation; the rest of it is physics and control.
-    stages = rearrangement.timer.record()
+
+def _output(system, port: str, root_context):
+    return system.GetOutputPort(port).Eval(system.GetMyContextFromRoot(root_context))
+
+
+def _contact_log(contacts, root_context) -> tuple:
+    """(samples, edges) of the arm contact log."""
+    context = contacts.GetMyContextFromRoot(root_context)
+    return contacts.samples(context), contacts.edges(context)
+
+
+def _stage_seconds(timer, simulate_s: float) -> dict:
+    """Wall seconds and calls per stage inside the simulation; the rest of simulate_s is
+    physics and control."""
+    stages = timer.record()
     inside = sum(v["s"] for v in stages.values())
-    stages["physics_and_control"] = {"s": round(max(0.0, timings["simulate_s"] - inside), 4),
-                                     "calls": 1}
-    report.execution["stage_s"] = {k: v["s"] for k, v in stages.items()}
-    report.execution["stage_calls"] = {k: v["calls"] for k, v in stages.items()}
+    stages["physics_and_control"] = {"s": round(max(0.0, simulate_s - inside), 4), "calls": 1}
+    return {"stage_s": {k: v["s"] for k, v in stages.items()},
+            "stage_calls": {k: v["calls"] for k, v in stages.items()}}
+
+
+def _write_outputs(out_dir: Path, report: RunReport, images: dict, station: Station, meshcat,
+                   wall_start: float) -> None:
+    """The images, the replay page and report.json, staged beside out_dir and moved in."""
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=".partial-", dir=out_dir.parent))
     try:
-        write_png(staging / "initial.png", initial_rgb)
-        write_png(staging / "final.png", final_rgb)
-        files = ["report.json", "initial.png", "final.png"]
-        if goal.image is not None:
-            write_png(staging / "imagined.png", goal.image)
-            files.append("imagined.png")
-        write_png(staging / "paths.png", draw_paths(initial_rgb, station.camera_model(), ex))
-        files.append("paths.png")
+        files = ["report.json"]
+        for name, rgb in images.items():
+            write_png(staging / name, rgb)
+            files.append(name)
         if station.visualizer is not None:
             station.visualizer.StopRecording()
             station.visualizer.PublishRecording()
@@ -231,5 +253,3 @@ def run_scenario(scenario: Scenario, out_dir, progress: Progress | None = None) 
             (staging / name).replace(out_dir / name)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
-    return report
-

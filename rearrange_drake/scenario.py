@@ -16,7 +16,8 @@ import yaml
 
 from rearrange_drake.geometry import inside_rectangle, obb_corners, obbs_overlap
 from rearrange_drake.models import TABLE_SIZE, load_catalogue
-from rearrange_drake.robots import ARM_KINDS
+from rearrange_drake.robots import ARM_KINDS, arms_reaching
+from rearrange_drake.scene import DEFAULT_TOLERANCE
 
 
 class ScenarioError(ValueError):
@@ -89,8 +90,8 @@ class ImaginationSpec:
 @dc.dataclass
 class ExecutionSpec:
     max_rounds: int = 3  # observe -> match -> plan -> execute, at most this many times
-    position_tolerance: float = 0.005  # m: an object this close to its goal is done
-    yaw_tolerance: float = 0.02  # rad (modulo the class's symmetry)
+    position_tolerance: float = DEFAULT_TOLERANCE.position  # m: this close to its goal is done
+    yaw_tolerance: float = DEFAULT_TOLERANCE.yaw  # rad (modulo the class's symmetry)
 
 
 @dc.dataclass
@@ -249,30 +250,6 @@ def _check_against_schema(value, tp, path: str, source: str) -> None:
 
 
 # ---------------------------------------------------------------- validation
-
-def robot_shoulder_xy(robot: RobotSpec) -> np.ndarray:
-    kind = ARM_KINDS[robot.kind]
-    yaw = math.radians(robot.base_yaw_deg)
-    c, s = math.cos(yaw), math.sin(yaw)
-    sx, sy, _ = kind.shoulder_xyz
-    return np.array([robot.base_xyz[0] + c * sx - s * sy, robot.base_xyz[1] + s * sx + c * sy])
-
-
-def reachable_by(scenario: Scenario, xy) -> list[str]:
-    """Names of the arms whose rough reach band holds the point (see robots.ArmKind.reach)."""
-    names = []
-    for robot in scenario.robots:
-        lo, hi = ARM_KINDS[robot.kind].reach
-        d = float(np.linalg.norm(np.asarray(xy[:2]) - robot_shoulder_xy(robot)))
-        if lo <= d <= hi:
-            names.append(robot.name)
-    return names
-
-
-def one_arm_reaches(scenario: Scenario, a, b) -> bool:
-    """Whether some arm's rough reach band holds both points (an object's pick and place)."""
-    return bool(set(reachable_by(scenario, a)) & set(reachable_by(scenario, b)))
-
 
 def object_corners(spec: ObjectSpec) -> np.ndarray:
     cls = load_catalogue()[spec.label]
@@ -446,7 +423,7 @@ def _place_random_objects(scenario: Scenario, counts: dict[str, int]) -> None:
             corners = object_corners(candidate)
             if not inside_rectangle(corners, half, spec.edge_margin):
                 continue
-            if not reachable_by(scenario, xy):
+            if not arms_reaching(scenario.robots, xy):
                 continue
             if any(obbs_overlap(corners, object_corners(o), spec.min_gap) for o in placed):
                 continue

@@ -23,6 +23,17 @@ class SharedValue:
 
 
 @dc.dataclass(frozen=True)
+class Tolerance:
+    """When an object counts as at its goal: within `position` (m) and `yaw` (rad, modulo the
+    class's symmetry). The one home of the defaults (scenario key execution.*_tolerance)."""
+    position: float = 0.005
+    yaw: float = 0.02
+
+
+DEFAULT_TOLERANCE = Tolerance()
+
+
+@dc.dataclass(frozen=True)
 class CameraModel:
     """Pinhole intrinsics and the camera's world pose (4x4, X_WC; camera z looks forward)."""
     width: int
@@ -135,7 +146,7 @@ class Move:
     place: tuple[float, float, float]  # where it goes
     buffer: bool  # a temporary spot that breaks a cycle; the object moves on later
     opening: float | None = None  # jaw opening at the pick (m), narrowed beside neighbours;
-    # None: the class's default (planning.motion.jaw_opening)
+    # None: the class's default (motion.jaws.jaw_opening)
 
 
 @dc.dataclass(frozen=True)

@@ -23,12 +23,12 @@ import math
 
 import numpy as np
 from pydrake.geometry import (Cylinder, MakeRenderEngineVtk, Meshcat, MeshcatVisualizer,
-                              MeshcatVisualizerParams, RenderEngineVtkParams, Role, SceneGraph)
+                              MeshcatVisualizerParams, RenderEngineVtkParams, Rgba, Role,
+                              SceneGraph)
 from pydrake.manipulation import (MakeMultibodyStateToWsgStateSystem,
                                   SchunkWsgPositionController)
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
-from pydrake.multibody.parsing import Parser
-from pydrake.multibody.plant import (AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig)
+from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
 from pydrake.multibody.tree import ModelInstanceIndex, PdControllerGains
 from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import Diagram, DiagramBuilder
@@ -36,15 +36,12 @@ from pydrake.systems.primitives import (ConstantVectorSource, MatrixGain,
                                         StateInterpolatorWithDiscreteDerivative)
 from pydrake.systems.sensors import CameraConfig, RgbdSensor
 
-from rearrange_drake.models import PACKAGE_XML, TABLE_HEIGHT, load_catalogue
-from rearrange_drake.robots import ARM_KINDS, ArmKind
+from rearrange_drake.models import TABLE_HEIGHT, TABLE_URL, load_catalogue
+from rearrange_drake.models.parsing import new_parser, read_package_file
+from rearrange_drake.robots import ARM_KINDS, GRIPPER, ArmKind
 from rearrange_drake.scenario import Scenario
 from rearrange_drake.scene import CameraModel
 
-GRIPPER_URL = "package://rearrange_drake/grippers/parallel_gripper.sdf"
-TABLE_URL = "package://rearrange_drake/table/table.sdf"
-GRIPPER_FORCE_LIMIT = 40.0  # N, Drake's WSG default
-GRIPPER_OPEN = 0.085  # m, the full stroke
 OBJECT_DROP_CLEARANCE = 5e-4  # objects start this far above the table, never inside it
 
 
@@ -88,13 +85,6 @@ class Station:
                 for name, label in self.object_labels.items()}
 
 
-def new_parser(plant: MultibodyPlant) -> Parser:
-    """A Parser that resolves package://rearrange_drake/..."""
-    parser = Parser(plant)
-    parser.package_map().AddPackageXml(str(PACKAGE_XML))
-    return parser
-
-
 def base_pose(robot) -> RigidTransform:
     return RigidTransform(RollPitchYaw(0, 0, math.radians(robot.base_yaw_deg)),
                           np.asarray(robot.base_xyz, float))
@@ -120,7 +110,6 @@ def camera_config(scenario: Scenario) -> CameraConfig:
 
 
 def _rgba(r, g, b):
-    from pydrake.geometry import Rgba
     return Rgba(r, g, b, 1.0)
 
 
@@ -141,7 +130,7 @@ def add_world(plant: MultibodyPlant, scenario: Scenario) -> tuple[dict, dict, di
         plant.RenameModelInstance(model, robot.name)
         X_WB = base_pose(robot)
         plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(kind.base_frame, model), X_WB)
-        gripper = parser.AddModels(url=GRIPPER_URL)[0]
+        gripper = parser.AddModels(url=GRIPPER.url)[0]
         plant.RenameModelInstance(gripper, f"{robot.name}_gripper")
         plant.WeldFrames(plant.GetFrameByName(kind.tool_frame, model),
                          plant.GetFrameByName("mount", gripper),
@@ -152,7 +141,7 @@ def add_world(plant: MultibodyPlant, scenario: Scenario) -> tuple[dict, dict, di
             joint.set_default_positions([q])
             plant.get_joint_actuator(_actuator_of(plant, joint)).set_controller_gains(
                 PdControllerGains(p=kp, d=kd))
-        for side, q in (("left", -GRIPPER_OPEN / 2), ("right", GRIPPER_OPEN / 2)):
+        for side, q in (("left", -GRIPPER.stroke / 2), ("right", GRIPPER.stroke / 2)):
             plant.GetJointByName(f"{side}_finger_sliding_joint", gripper).set_default_positions([q])
         arms[robot.name] = Arm(robot.name, kind, model, gripper, X_WB, home)
         if X_WB.translation()[2] > 0.05:  # a visual-only pedestal under a raised base
@@ -165,7 +154,7 @@ def add_world(plant: MultibodyPlant, scenario: Scenario) -> tuple[dict, dict, di
     objects, labels = {}, {}
     for spec in scenario.objects:
         cls = catalogue[spec.label]
-        text = _read_package_file(parser, cls.url).replace(
+        text = read_package_file(parser, cls.url).replace(
             f'<model name="{cls.model_name}">', f'<model name="{spec.name}">', 1)
         model = parser.AddModelsFromString(text, "sdf")[0]
         body = plant.GetBodyByName("body", model)
@@ -182,12 +171,6 @@ def _actuator_of(plant: MultibodyPlant, joint):
         if plant.get_joint_actuator(index).joint().index() == joint.index():
             return index
     raise RuntimeError(f"joint {joint.name()} has no actuator")  # a model bug, not user input
-
-
-def _read_package_file(parser: Parser, url: str) -> str:
-    package, _, rel = url.removeprefix("package://").partition("/")
-    with open(f"{parser.package_map().GetPath(package)}/{rel}") as f:
-        return f.read()
 
 
 def _dof_selector(plant: MultibodyPlant, model: ModelInstanceIndex) -> np.ndarray:
@@ -210,13 +193,28 @@ def make_station(scenario: Scenario, meshcat: Meshcat | None = None) -> Station:
     plant.set_name("plant")
     arms, objects, labels = add_world(plant, scenario)
     plant.Finalize()
+    _add_arm_drivers(builder, plant, arms, scenario.simulation.time_step)
+    camera, X_WC = _add_camera(builder, scene_graph, scenario)
+    _export_world_ports(builder, plant, scene_graph)
+    visualizer = None
+    if meshcat is not None:
+        params = MeshcatVisualizerParams(publish_period=scenario.simulation.publish_period,
+                                         role=Role.kIllustration)
+        visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, params)
+    diagram = builder.Build()
+    diagram.set_name("station")
+    return Station(diagram, plant, scene_graph, scenario, arms, objects, labels, camera, X_WC,
+                   meshcat, visualizer)
 
-    # Gravity feed-forward for every arm from one InverseDynamics over the whole plant.
+
+def _add_arm_drivers(builder, plant: MultibodyPlant, arms: dict, dt: float) -> None:
+    """Per arm: the plant's implicit PD on a desired state interpolated from <arm>.position,
+    gravity feed-forward (one InverseDynamics over the whole plant, each arm's rows picked
+    out), and the gripper's SchunkWsgPositionController on <arm>.gripper_width."""
     gravity = builder.AddSystem(InverseDynamics(
         plant, InverseDynamics.InverseDynamicsMode.kGravityCompensation))
     gravity.set_name("gravity_compensation")
     builder.Connect(plant.get_state_output_port(), gravity.get_input_port_estimated_state())
-    dt = scenario.simulation.time_step
     for arm in arms.values():
         nq = plant.num_positions(arm.model)
         select = builder.AddSystem(MatrixGain(_dof_selector(plant, arm.model)))
@@ -231,26 +229,32 @@ def make_station(scenario: Scenario, meshcat: Meshcat | None = None) -> Station:
         builder.ExportInput(interpolator.get_input_port(), f"{arm.name}.position")
         builder.ExportOutput(plant.get_state_output_port(arm.model),
                              f"{arm.name}.state_estimated")
+        _add_gripper_driver(builder, plant, arm, dt)
 
-        # The jaws' desired rate is differentiated at the plant's step, not Drake's default
-        # 0.05 s: held that long, a rate carried the fingers 3 mm past a release width.
-        wsg = builder.AddSystem(SchunkWsgPositionController(
-            time_step=dt, default_force_limit=GRIPPER_FORCE_LIMIT))
-        wsg.set_name(f"{arm.name}.gripper_controller")
-        builder.Connect(plant.get_state_output_port(arm.gripper), wsg.get_state_input_port())
-        builder.Connect(wsg.get_generalized_force_output_port(),
-                        plant.get_actuation_input_port(arm.gripper))
-        force = builder.AddSystem(ConstantVectorSource([GRIPPER_FORCE_LIMIT]))
-        builder.Connect(force.get_output_port(), wsg.get_force_limit_input_port())
-        builder.ExportInput(wsg.get_desired_position_input_port(), f"{arm.name}.gripper_width")
-        jaws = builder.AddSystem(MakeMultibodyStateToWsgStateSystem())
-        jaws.set_name(f"{arm.name}.gripper_state")
-        builder.Connect(plant.get_state_output_port(arm.gripper), jaws.get_input_port())
-        builder.ExportOutput(jaws.get_output_port(), f"{arm.name}.gripper_state")
 
+def _add_gripper_driver(builder, plant: MultibodyPlant, arm: "Arm", dt: float) -> None:
+    """The jaws' controller, its desired rate differentiated at the plant's step (Drake's
+    default 0.05 s holds a rate long enough to carry the fingers past a release width:
+    test_grasp: test_jaws_let_go_without_opening_past_the_release_width)."""
+    wsg = builder.AddSystem(SchunkWsgPositionController(
+        time_step=dt, default_force_limit=GRIPPER.force_limit))
+    wsg.set_name(f"{arm.name}.gripper_controller")
+    builder.Connect(plant.get_state_output_port(arm.gripper), wsg.get_state_input_port())
+    builder.Connect(wsg.get_generalized_force_output_port(),
+                    plant.get_actuation_input_port(arm.gripper))
+    force = builder.AddSystem(ConstantVectorSource([GRIPPER.force_limit]))
+    builder.Connect(force.get_output_port(), wsg.get_force_limit_input_port())
+    builder.ExportInput(wsg.get_desired_position_input_port(), f"{arm.name}.gripper_width")
+    jaws = builder.AddSystem(MakeMultibodyStateToWsgStateSystem())
+    jaws.set_name(f"{arm.name}.gripper_state")
+    builder.Connect(plant.get_state_output_port(arm.gripper), jaws.get_input_port())
+    builder.ExportOutput(jaws.get_output_port(), f"{arm.name}.gripper_state")
+
+
+def _add_camera(builder, scene_graph: SceneGraph, scenario: Scenario):
+    """The top-down RgbdSensor (VTK renderer) and its exported ports; (sensor, X_WC)."""
     scene_graph.AddRenderer("vtk", MakeRenderEngineVtk(RenderEngineVtkParams()))
-    config = camera_config(scenario)
-    color_camera, depth_camera = config.MakeCameras()
+    color_camera, depth_camera = camera_config(scenario).MakeCameras()
     X_WC = camera_pose(scenario)
     camera = builder.AddSystem(RgbdSensor(scene_graph.world_frame_id(), X_WC, color_camera,
                                           depth_camera))
@@ -260,21 +264,14 @@ def make_station(scenario: Scenario, meshcat: Meshcat | None = None) -> Station:
     builder.ExportOutput(camera.depth_image_32F_output_port(), "camera.depth_image")
     builder.ExportOutput(camera.label_image_output_port(), "camera.label_image")
     builder.ExportOutput(camera.body_pose_in_world_output_port(), "camera.pose")
+    return camera, X_WC
 
+
+def _export_world_ports(builder, plant: MultibodyPlant, scene_graph: SceneGraph) -> None:
     builder.ExportOutput(plant.get_state_output_port(), "plant.state")
     builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")
     builder.ExportOutput(plant.get_contact_results_output_port(), "contact_results")
     builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
-
-    visualizer = None
-    if meshcat is not None:
-        params = MeshcatVisualizerParams(publish_period=scenario.simulation.publish_period,
-                                         role=Role.kIllustration)
-        visualizer = MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, params)
-    diagram = builder.Build()
-    diagram.set_name("station")
-    return Station(diagram, plant, scene_graph, scenario, arms, objects, labels, camera, X_WC,
-                   meshcat, visualizer)
 
 
 def hold_home(builder: DiagramBuilder, station: Station) -> None:
@@ -284,7 +281,7 @@ def hold_home(builder: DiagramBuilder, station: Station) -> None:
         home.set_name(f"{arm.name}.home")
         builder.Connect(home.get_output_port(),
                         station.diagram.GetInputPort(f"{arm.name}.position"))
-        width = builder.AddSystem(ConstantVectorSource([GRIPPER_OPEN]))
+        width = builder.AddSystem(ConstantVectorSource([GRIPPER.stroke]))
         width.set_name(f"{arm.name}.open")
         builder.Connect(width.get_output_port(),
                         station.diagram.GetInputPort(f"{arm.name}.gripper_width"))

@@ -13,6 +13,7 @@ transformers = pytest.importorskip("transformers")
 
 from rearrange_drake.imagination.diffusion import DiffusionError, DiffusionImaginer, fit_to_camera  # noqa: E402
 from rearrange_drake.imagination.imagine import imagine_goal  # noqa: E402
+from rearrange_drake.perception.observe import scene_reader  # noqa: E402
 from rearrange_drake.perception.segmenters import GeometricSegmenter  # noqa: E402
 from rearrange_drake.scenario import CameraSpec, ImaginationSpec  # noqa: E402
 
@@ -106,7 +107,8 @@ def test_tiny_pipeline_runs_into_selection(tiny_sdxl):
                              (0.0, 0.0), 0.76, 0.0, (0.0, 0.0), 0.0, (0.19, 0.026), 0.012,
                              True, 1.0)
     obs = SceneObservation((fork,), 1, 0.0, camera, 0.75)
-    goal = imagine_goal(obs, imaginer, GeometricSegmenter(), spec, np.random.default_rng(0))
+    goal = imagine_goal(obs, imaginer, scene_reader(GeometricSegmenter()), spec,
+                        np.random.default_rng(0))
     # Random weights draw noise: selection must judge every image and say there is no goal.
     assert len(goal.candidates) == 2 and not goal.valid
     assert all(c.category == "invalid" for c in goal.candidates)

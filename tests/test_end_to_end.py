@@ -10,7 +10,7 @@ from rearrange_drake.bench.e2e import _summary, random_table
 from rearrange_drake.report import _is_move_of
 from rearrange_drake.run import run_scenario
 from rearrange_drake.scenario import load_scenario, scenario_from_dict
-from rearrange_drake.systems.lfd_source import MoveRecord
+from rearrange_drake.execution.state import MoveRecord
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
 

@@ -13,10 +13,11 @@ from pydrake.systems.primitives import TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
 from rearrange_drake.models import TABLE_HEIGHT, load_catalogue
-from rearrange_drake.planning.arm_model import make_arm_model, solve_top_down
-from rearrange_drake.planning.grasp import closing_yaw, fingertip_height, grasp_point_xy
+from rearrange_drake.motion.arm_model import make_arm_model, solve_top_down
+from rearrange_drake.motion.grasp import closing_yaw, fingertip_height, grasp_point_xy
+from rearrange_drake.robots import GRIPPER
 from rearrange_drake.scenario import scenario_from_dict
-from rearrange_drake.station import GRIPPER_OPEN, base_pose, make_station
+from rearrange_drake.station import base_pose, make_station
 from rearrange_drake.systems.contact_log import make_contact_log
 
 UR3 = {"kind": "ur3", "base_xyz": [0.0, -0.42, 0.75], "base_yaw_deg": 90}
@@ -80,7 +81,7 @@ def test_gripper_lifts_object_without_slip(robot, label, xy, yaw_deg):
     qs = [arm.home, q_above] + down + [down[-1]] + up + [up[-1]]
     q_traj = PiecewisePolynomial.FirstOrderHold(times, np.array(qs).T)
     width = PiecewisePolynomial.ZeroOrderHold([0.0, t_close, t_end + 1],
-                                              np.array([[GRIPPER_OPEN, 0.0, 0.0]]))
+                                              np.array([[GRIPPER.stroke, 0.0, 0.0]]))
 
     builder = DiagramBuilder()
     builder.AddSystem(station.diagram)
@@ -122,7 +123,8 @@ def test_jaws_let_go_without_opening_past_the_release_width(robot, label, xy, ya
     """A move's jaw command (MoveSchedule.width_trajectory) closes on the object and lets go:
     the fingers must not fly past the release width (a neighbour may stand a few mm beyond it).
     With a jump in the command they went 3 mm past, to the full stroke."""
-    from rearrange_drake.planning.motion import JAW_MOVE_TIME, RELEASE_MARGIN, MoveSchedule
+    from rearrange_drake.motion.jaws import RELEASE_MARGIN
+    from rearrange_drake.motion.schedule import JAW_MOVE_TIME, MoveSchedule
     station, spec, arm, cls, yaw, grasp, above, q_above = _one_object(robot, label, xy, yaw_deg)
     down = _waypoints(arm, above, grasp, closing_yaw(yaw), q_above)
     times = [0.0, 2.0] + list(2.0 + np.linspace(0, 1.5, len(down) + 1)[1:])

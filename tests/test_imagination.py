@@ -18,8 +18,9 @@ from rearrange_drake.imagination.prompts import (PromptError, load_database, mak
 from rearrange_drake.imagination.tidiness import tidiness
 from rearrange_drake.geometry import obbs_overlap
 from rearrange_drake.models import load_catalogue
-from rearrange_drake.perception.observe import observe
+from rearrange_drake.perception.observe import observe, scene_reader
 from rearrange_drake.perception.segmenters import GeometricSegmenter
+from rearrange_drake.rendering import LayoutRenderer
 from rearrange_drake.scenario import ImaginationSpec
 from rearrange_drake.scene import CandidateRecord
 
@@ -143,7 +144,6 @@ def test_matching_duplicates_is_optimal():
 
 
 def _render(labels_xy_yaw):
-    from rearrange_drake.imagination.render import LayoutRenderer
     slots = [Slot(l, xy, math.radians(y)) for l, xy, y in labels_xy_yaw]
     renderer = LayoutRenderer(Counter(s.label for s in slots))
     return renderer, slots, renderer.render(slots)
@@ -177,8 +177,9 @@ def test_imagine_goal_end_to_end_on_a_rendered_table():
                            ("knife", (0.2, -0.15), 100.0), ("apple", (-0.25, 0.15), 0.0)])
     assert sorted(obs.labels()) == ["apple", "fork", "fork", "knife"]
     spec = ImaginationSpec(candidates=6, extra_object_rate=0.3)
-    imaginer = ProceduralImaginer(spec)
-    goal = imagine_goal(obs, imaginer, GeometricSegmenter(), spec, np.random.default_rng(0))
+    imaginer = ProceduralImaginer(spec, LayoutRenderer)
+    goal = imagine_goal(obs, imaginer, scene_reader(GeometricSegmenter()), spec,
+                        np.random.default_rng(0))
     assert goal.valid and goal.reason == ""
     assert sorted(s.label for s in goal.slots) == sorted(obs.labels())
     assert sorted(goal.assignment) == list(range(4))  # every object has its own slot
@@ -189,7 +190,7 @@ def test_imagine_goal_end_to_end_on_a_rendered_table():
     assert len(goal.candidates) == 6 and goal.candidates[goal.chosen].category != "invalid"
     # The goals read back from a rendered candidate sit where the layout put them.
     periods = {k: c.symmetry_period() for k, c in load_catalogue().items()}
-    exact = ProceduralImaginer(ImaginationSpec(candidates=1))
+    exact = ProceduralImaginer(ImaginationSpec(candidates=1), LayoutRenderer)
     cand = exact.imagine(obs.labels(), ["p"], np.random.default_rng(3))[0]
     cand_obs = observe(cand.rgb, cand.depth, obs.camera, GeometricSegmenter())
     errors = goal_extraction_errors(cand, cand_obs, periods)
@@ -200,7 +201,8 @@ def test_imagine_goal_end_to_end_on_a_rendered_table():
 def test_no_valid_goal_is_a_clear_result():
     obs, _ = _observation([("fork", (-0.2, -0.1), 40.0), ("apple", (0.2, 0.1), 0.0)])
     spec = ImaginationSpec(candidates=3)
-    goal = imagine_goal(obs, ProceduralImaginer(spec), GeometricSegmenter(), spec,
+    goal = imagine_goal(obs, ProceduralImaginer(spec, LayoutRenderer),
+                        scene_reader(GeometricSegmenter()), spec,
                         np.random.default_rng(0), reach=lambda a, b: False)
     assert not goal.valid and "within the arms' reach" in goal.reason
 
@@ -211,7 +213,8 @@ def test_imagination_system_imagines_once_then_rematches():
     from rearrange_drake.systems.imagination import ImaginationSystem
     obs, _ = _observation([("knife", (-0.2, -0.1), 40.0), ("spoon", (0.15, 0.1), 120.0)])
     spec = ImaginationSpec(candidates=3)
-    system = ImaginationSystem(ProceduralImaginer(spec), GeometricSegmenter(), spec, seed=5)
+    system = ImaginationSystem(ProceduralImaginer(spec, LayoutRenderer),
+                               scene_reader(GeometricSegmenter()), spec, seed=5)
     context = system.CreateDefaultContext()
     port = system.GetInputPort("observation").FixValue(context, AbstractValue.Make(
         dc.replace(obs, capture_id=1)))

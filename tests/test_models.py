@@ -8,12 +8,13 @@ import pytest
 from pydrake.multibody.plant import MultibodyPlant
 
 from rearrange_drake.models import load_catalogue
-from rearrange_drake.station import GRIPPER_URL, TABLE_URL, new_parser
-from rearrange_drake.robots import TIAGO, UR3
+from rearrange_drake.models import TABLE_URL
+from rearrange_drake.models.parsing import new_parser
+from rearrange_drake.robots import GRIPPER, TIAGO, UR3
 
 from conftest import ROOT
 
-ALL_URLS = [UR3.url, TIAGO.url, GRIPPER_URL, TABLE_URL] + [c.url for c in load_catalogue().values()]
+ALL_URLS = [UR3.url, TIAGO.url, GRIPPER.url, TABLE_URL] + [c.url for c in load_catalogue().values()]
 
 
 @pytest.mark.parametrize("url", ALL_URLS)
@@ -70,7 +71,7 @@ def test_tiago_arm_1_height_at_home_lift():
 
 def test_gripper_stroke_and_actuators():
     plant = MultibodyPlant(1e-3)
-    model = new_parser(plant).AddModels(url=GRIPPER_URL)[0]
+    model = new_parser(plant).AddModels(url=GRIPPER.url)[0]
     plant.Finalize()
     left = plant.GetJointByName("left_finger_sliding_joint", model)
     right = plant.GetJointByName("right_finger_sliding_joint", model)

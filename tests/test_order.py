@@ -185,3 +185,13 @@ def test_deferred_objects_move_last_where_the_order_allows():
     # Object 1 goes where object 0 stands: 0 must leave first, deferred or not.
     moves[1] = m(1, (0.0, 0.0), (-0.3, 0.0))
     assert [x.object_index for x in interleave_arms(moves, size, defer={0})] == [2, 0, 1]
+
+
+def test_work_regions_grow_by_the_margin_and_overlap_only_when_they_meet():
+    from rearrange_drake.planning.order import regions_overlap, work_region
+    near = work_region([(0.0, -0.2), (0.1, -0.15)], margin=0.05)
+    assert near == pytest.approx((-0.05, -0.25, 0.15, -0.1))
+    far = work_region([(0.0, 0.2)], margin=0.05)
+    assert not regions_overlap(near, far) and not regions_overlap(far, near)
+    touching = work_region([(0.0, -0.05)], margin=0.05)
+    assert regions_overlap(near, touching) and regions_overlap(touching, near)

@@ -188,7 +188,8 @@ def test_bench_perception_small(tmp_path):
 
 @pytest.mark.slow
 def test_shipped_descriptors_match_a_fresh_render():
-    from rearrange_drake.perception.descriptors import load_descriptors, render_descriptors
+    from rearrange_drake.perception.descriptors import load_descriptors
+    from rearrange_drake.rendering import render_descriptors
     shipped, fresh = load_descriptors(), render_descriptors()
     assert set(shipped) == set(fresh) == set(load_catalogue())
     for label, d in fresh.items():

@@ -7,8 +7,8 @@ import sys
 import pytest
 
 from rearrange_drake.geometry import obbs_overlap
-from rearrange_drake.scenario import (ScenarioError, load_scenario, object_corners,
-                                      reachable_by)
+from rearrange_drake.robots import arms_reaching
+from rearrange_drake.scenario import ScenarioError, load_scenario, object_corners
 
 from conftest import SCENARIOS
 
@@ -105,7 +105,7 @@ def test_random_placement_is_seeded_non_overlapping_and_reachable(write_scenario
     assert [o.xy for o in c.objects] != [o.xy for o in a.objects]
     assert len(a.objects) == 6
     for i, o in enumerate(a.objects):
-        assert reachable_by(a, o.xy) == ["ur3"]
+        assert arms_reaching(a.robots, o.xy) == ["ur3"]
         for other in a.objects[:i]:
             assert not obbs_overlap(object_corners(o), object_corners(other), 0.019)
     assert len({o.name for o in a.objects}) == 6

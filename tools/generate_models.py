@@ -23,6 +23,7 @@ sys.path.insert(0, str(ROOT))
 
 from rearrange_drake.models import (  # noqa: E402
     MODELS_DIR, TABLE_HEIGHT, TABLE_SIZE, TABLE_THICKNESS, load_catalogue)
+from rearrange_drake.robots import GRIPPER as GRIPPER_SPEC  # noqa: E402
 
 DEG = math.pi / 180
 PI = math.pi
@@ -320,8 +321,10 @@ def _sdf(model_name, body) -> str:
 
 # ---------------------------------------------------------------- gripper
 
-GRIPPER = dict(palm=(0.05, 0.125, 0.04), palm_mass=0.6, finger=(0.022, 0.010, 0.060),
-               finger_mass=0.05, stroke=0.085, effort=80.0)
+# Sizes and stroke from robots.GRIPPER (planning uses the same figures); masses and the joints'
+# effort limit are the model's alone.
+GRIPPER = dict(palm=GRIPPER_SPEC.palm_size, palm_mass=0.6, finger=GRIPPER_SPEC.finger_size,
+               finger_mass=0.05, stroke=GRIPPER_SPEC.stroke, effort=80.0)
 
 
 def gripper_sdf() -> str:

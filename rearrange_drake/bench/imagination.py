@@ -36,19 +36,22 @@ def run(args) -> dict:
                                                      imagine_goal)
     from rearrange_drake.imagination.tidiness import tidiness
     from rearrange_drake.models import load_catalogue
-    from rearrange_drake.perception.observe import observe
+    from rearrange_drake.perception.observe import observe, scene_reader
     from rearrange_drake.perception.segmenters import GeometricSegmenter
-    from rearrange_drake.scenario import ImaginationSpec, Scenario, load_scenario, one_arm_reaches
+    from rearrange_drake.rendering import LayoutRenderer
+    from rearrange_drake.robots import one_arm_reaches
+    from rearrange_drake.scenario import ImaginationSpec, Scenario, load_scenario
     from rearrange_drake.station import make_station
 
     catalogue = load_catalogue()
     periods = {k: c.symmetry_period() for k, c in catalogue.items()}
     arms = load_scenario(DEFAULT_SCENARIO)
-    reach = lambda a, b: one_arm_reaches(arms, a, b)
+    reach = lambda a, b: one_arm_reaches(arms.robots, a, b)
     spec = ImaginationSpec(candidates=args.candidates, extra_object_rate=args.extra_rate,
                            missing_object_rate=args.missing_rate)
-    imaginer = ProceduralImaginer(spec)
+    imaginer = ProceduralImaginer(spec, LayoutRenderer)
     segmenter = GeometricSegmenter()
+    read = scene_reader(segmenter)
     rng = np.random.default_rng(args.seed)
     categories, cases, seconds, tidy0, tidy1, pos_err, yaw_err = [], [], [], [], [], [], []
     valid = 0
@@ -60,7 +63,7 @@ def run(args) -> dict:
         obs = observe(port("camera.color_image"), port("camera.depth_image"),
                       station.camera_model(), segmenter)
         start = time.perf_counter()
-        goal = imagine_goal(obs, imaginer, segmenter, spec, np.random.default_rng([args.seed, k]),
+        goal = imagine_goal(obs, imaginer, read, spec, np.random.default_rng([args.seed, k]),
                             reach)
         seconds.append((time.perf_counter() - start) * 10.0 / args.candidates)
         categories += [c.category for c in goal.candidates]

@@ -15,7 +15,7 @@ Generated images carry no depth; perception reads them as a flat table (see perc
 import cv2
 import numpy as np
 
-from rearrange_drake.imagination.imagine import Candidate
+from rearrange_drake.imagination.candidate import Candidate
 from rearrange_drake.imagination.prompts import load_database
 
 

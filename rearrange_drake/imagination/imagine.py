@@ -2,10 +2,11 @@
 inpainting -> goal poses matched to the objects on the table.
 
 Imaginers return `Candidate`s: an RGB image (and, when rendered, its registered depth), plus
-the layout it was drawn from when that is known (for measuring goal extraction). Selection runs
-perception on every candidate, exact matches first, then approximate ones with the fewest extra
-objects (bounded by max_extra), and among the valid ones picks the tidiest in which one arm
-reaches both where each object stands and its goal.
+the layout it was drawn from when that is known (for measuring goal extraction). Selection reads
+every candidate with perception (handed in as `read`: perception.observe.scene_reader), exact
+matches first, then approximate ones with the fewest extra objects (bounded by max_extra), and
+among the valid ones picks the tidiest in which one arm reaches both where each object stands
+and its goal. The procedural imaginer's renderer is handed in too (rendering.LayoutRenderer).
 """
 
 import dataclasses as dc
@@ -14,40 +15,36 @@ from collections import Counter
 
 import numpy as np
 
+from rearrange_drake.geometry import yaw_error
+from rearrange_drake.imagination.candidate import Candidate
+from rearrange_drake.imagination.diffusion import DiffusionImaginer
 from rearrange_drake.imagination.inpaint import load_backgrounds, remove_objects
-from rearrange_drake.imagination.layouts import Slot, propose_layout
+from rearrange_drake.imagination.layouts import propose_layout
 from rearrange_drake.imagination.matching import assign
 from rearrange_drake.imagination.prompts import load_database, make_prompts
 from rearrange_drake.imagination.tidiness import tidiness
-from rearrange_drake.perception.observe import observe
-from rearrange_drake.perception.table import PerceptionError
 from rearrange_drake.scene import (CandidateRecord, CameraModel, GoalScene, GoalSlot,
                                    SceneObservation)
 
 
-@dc.dataclass
-class Candidate:
-    rgb: np.ndarray  # (H, W, 3) uint8
-    depth: np.ndarray | None  # (H, W) m, registered; None for generated images
-    prompt: str
-    intended: list[Slot] | None = None  # the layout it was drawn from, when known
-
-
 class ProceduralImaginer:
-    """Tidy layouts (imagination.layouts) rendered with the scene's camera model."""
+    """Tidy layouts (imagination.layouts) rendered with the scene's camera.
 
-    def __init__(self, spec, camera_spec=None):
+    make_renderer(counts: Counter of labels) -> a renderer whose render(slots) gives
+    (rgb, depth, labels) of a layout of at most that many objects of each class
+    (rendering.LayoutRenderer with the scene's camera)."""
+
+    def __init__(self, spec, make_renderer):
         self.spec = spec
-        self.camera_spec = camera_spec
-        self._renderers: dict = {}
+        self._make_renderer = make_renderer
+        self._renderers: dict = {}  # a cache: the latest table's renderer
         self.last_candidates: list[Candidate] = []  # the latest imagine() call's, for reports
 
     def _renderer(self, counts: Counter):
-        from rearrange_drake.imagination.render import LayoutRenderer
         # One spare of every class, for scenes drawn with an extra object.
         key = tuple(sorted((k, v + 1) for k, v in counts.items()))
         if key not in self._renderers:
-            self._renderers = {key: LayoutRenderer(Counter(dict(key)), self.camera_spec)}
+            self._renderers = {key: self._make_renderer(Counter(dict(key)))}
         return self._renderers[key]
 
     def imagine(self, labels, prompts, rng, accept=None, anchors=None,
@@ -71,12 +68,12 @@ class ProceduralImaginer:
         return out
 
 
-def make_imaginer(spec, camera_spec=None):
-    """The imaginer a scenario's `imagination` section asks for."""
+def make_imaginer(spec, camera_spec, make_renderer):
+    """The imaginer a scenario's `imagination` section asks for; make_renderer: see
+    ProceduralImaginer (the diffusion backend draws, and only needs the camera's image size)."""
     if spec.backend == "procedural":
-        return ProceduralImaginer(spec, camera_spec)
-    if spec.backend == "diffusion":
-        from rearrange_drake.imagination.diffusion import DiffusionImaginer
+        return ProceduralImaginer(spec, make_renderer)
+    if spec.backend == "diffusion":  # it imports torch and diffusers when it is made
         return DiffusionImaginer(spec, camera_spec)
     raise ValueError(f"unknown imagination backend {spec.backend!r}")
 
@@ -103,12 +100,13 @@ class Judged:
     moves: tuple = ()  # (label, (x, y, yaw) now, (x, y, yaw) in the candidate) per object
 
 
-def judge(index: int, candidate: Candidate, observed, camera: CameraModel, segmenter,
+def judge(index: int, candidate: Candidate, observed, camera: CameraModel, read,
           reach, max_extra: int) -> Judged:
+    """read(rgb, depth, camera) -> SceneObservation, or None when it sees no table (a
+    generated image has no depth: perception reads it as a flat table)."""
     labels = [o.label for o in observed]
-    try:  # a generated image has no depth: perception reads it as a flat table
-        obs = observe(candidate.rgb, candidate.depth, camera, segmenter)
-    except PerceptionError:
+    obs = read(candidate.rgb, candidate.depth, camera)
+    if obs is None:
         record = CandidateRecord(index, "invalid", 0, (), 0.0, False)
         return Judged(candidate, record, None, [])
     category, extra = categorize(labels, obs.labels(), max_extra)
@@ -188,9 +186,10 @@ def _preferred(judged: list[Judged]) -> Judged | None:
     return None
 
 
-def imagine_goal(observation: SceneObservation, imaginer, segmenter, spec, rng,
+def imagine_goal(observation: SceneObservation, imaginer, read, spec, rng,
                  reach=lambda pick_xy, place_xy: True, doable=None, fits=None) -> GoalScene:
     """The whole module for one observation: a GoalScene, valid or saying why not.
+    read(rgb, depth, camera): perception for the candidates (see judge);
     reach(pick_xy, place_xy): whether one arm reaches both points (a quick band test);
     doable(label, pick, place): whether an arm can carry the object so; fits(moves): whether
     the gripper can set every object down (see select)."""
@@ -211,7 +210,7 @@ def imagine_goal(observation: SceneObservation, imaginer, segmenter, spec, rng,
     group_anchors = {label: tuple(np.mean(xy, axis=0)) for label, xy in picks.items()}
     candidates = imaginer.imagine(labels, prompts, rng, accept=accept, anchors=anchors,
                                   group_anchors=group_anchors)
-    judged = [judge(k, c, observation.objects, observation.camera, segmenter, reach,
+    judged = [judge(k, c, observation.objects, observation.camera, read, reach,
                     spec.max_extra) for k, c in enumerate(candidates)]
     records = tuple(j.record for j in judged)
     best = select(judged, doable, fits)
@@ -247,7 +246,6 @@ def goal_extraction_errors(candidate: Candidate, observation: SceneObservation,
                            symmetry_periods) -> list[tuple[float, float]]:
     """(position m, yaw rad) errors of the goals read back from a rendered candidate against the
     layout it was drawn from; yaw modulo each class's symmetry."""
-    from rearrange_drake.geometry import yaw_error
     if not candidate.intended or observation is None:
         return []
     intended = [(s.label, s.xy, s.yaw) for s in candidate.intended]

@@ -17,6 +17,7 @@ PACKAGE_XML = MODELS_DIR / "package.xml"
 TABLE_SIZE = (1.0, 0.7)  # x, y extent of the top (m)
 TABLE_HEIGHT = 0.75  # top surface above the floor (m)
 TABLE_THICKNESS = 0.04
+TABLE_URL = "package://rearrange_drake/table/table.sdf"
 
 SYMMETRIES = ("none", "180", "full")
 

@@ -2,7 +2,7 @@
 
 Descriptors are measured on renders of each catalogue model alone on the table, taken with the
 scenario camera model and segmented by the same code that segments a scene, so they carry the
-renderer's shading. `python -m rearrange_drake.perception.descriptors` re-renders them into
+renderer's shading. `python -m rearrange_drake.rendering descriptors` re-renders them into
 `perception/data/descriptors.json`; a test checks the shipped file against a fresh render.
 """
 
@@ -68,47 +68,3 @@ def classify(d: Descriptor, refs: dict[str, Descriptor]) -> tuple[str, float, fl
     best = min(refs.values(), key=lambda r: distance(d, r))
     dist = distance(d, best)
     return best.label, dist, 1.0 / (1.0 + dist)
-
-
-# ---------------------------------------------------------------- rendering them
-
-def render_descriptors() -> dict[str, Descriptor]:
-    """Renders every class alone (two yaws, two places each) and measures it."""
-    from rearrange_drake.models import load_catalogue
-    from rearrange_drake.perception.table import find_table
-    from rearrange_drake.scenario import ObjectSpec, Scenario
-    from rearrange_drake.station import make_station
-
-    samples: dict[str, list[Descriptor]] = {}
-    for label in load_catalogue():
-        for xy, yaw in (((0.0, 0.0), 0.0), ((0.25, 0.15), 90.0)):
-            scenario = Scenario(name="descriptor", robots=[],
-                                objects=[ObjectSpec(label=label, xy=list(xy), yaw_deg=yaw,
-                                                    name="object")])
-            station = make_station(scenario)
-            context = station.diagram.CreateDefaultContext()
-            rgb = np.array(station.diagram.GetOutputPort("camera.color_image").Eval(context).data)
-            depth = np.array(station.diagram.GetOutputPort("camera.depth_image").Eval(context).data)
-            camera = station.camera_model()
-            view = find_table(depth[..., 0], camera)
-            points, heights, colours = view.pixels(view.foreground, rgb[..., :3])
-            samples.setdefault(label, []).append(measure(points[:, :2], heights, colours, label))
-    out = {}
-    for label, ds in samples.items():
-        hist = np.mean([d.as_array() for d in ds], axis=0)
-        out[label] = Descriptor(label, float(np.mean([d.length for d in ds])),
-                                float(np.mean([d.width for d in ds])),
-                                float(np.mean([d.height for d in ds])), hist.tolist())
-    return out
-
-
-def write_descriptors(path=DESCRIPTORS_FILE) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    data = {"note": "written by python -m rearrange_drake.perception.descriptors",
-            "classes": {k: dc.asdict(v) for k, v in render_descriptors().items()}}
-    path.write_text(json.dumps(data, indent=1) + "\n")
-
-
-if __name__ == "__main__":
-    write_descriptors()

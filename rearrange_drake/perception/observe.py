@@ -1,12 +1,14 @@
 """One frame in, one SceneObservation out: table, segmentation, per-object features."""
 
+import cv2
 import numpy as np
 
 from rearrange_drake.models import TABLE_HEIGHT, load_catalogue
 from rearrange_drake.perception.features import observe_object
 from rearrange_drake.perception.segmenters import GeometricSegmenter, GroundTruthSegmenter
-from rearrange_drake.perception.table import find_table
+from rearrange_drake.perception.table import PerceptionError, find_table, pixel_rays
 from rearrange_drake.perception.templates import templates
+from rearrange_drake.perception.yolo import YoloSegmenter
 from rearrange_drake.scene import CameraModel, SceneObservation
 
 BACKENDS = ("geometric", "ground_truth", "yolo")
@@ -22,7 +24,6 @@ def make_segmenter(spec, label_classes: dict[int, str] | None = None):
             raise ValueError("the ground_truth backend needs the label -> class map")
         return GroundTruthSegmenter(label_classes)
     if spec.backend == "yolo":
-        from rearrange_drake.perception.yolo import YoloSegmenter
         return YoloSegmenter(spec.weights, conf=spec.confidence)
     raise ValueError(f"unknown perception backend {spec.backend!r}")
 
@@ -30,8 +31,7 @@ def make_segmenter(spec, label_classes: dict[int, str] | None = None):
 def flat_table_depth(camera: CameraModel, table_height: float = TABLE_HEIGHT) -> np.ndarray:
     """The depth image of a bare table at `table_height`: what a generated picture, which has
     no depth, is taken to show."""
-    from rearrange_drake.perception.table import _rays
-    rays = _rays(camera)
+    rays = pixel_rays(camera)
     return ((table_height - camera.X_WC[2, 3]) / rays[..., 2]).astype(np.float32)
 
 
@@ -71,6 +71,16 @@ def observe(rgb: np.ndarray, depth: np.ndarray | None, camera: CameraModel, segm
 
 def _first_pixel(mask: np.ndarray) -> tuple[int, int]:
     """Detection order as YOLO would list them: top to bottom, left to right."""
-    import cv2
     x, y, _, _ = cv2.boundingRect(mask.astype(np.uint8))
     return y, x
+
+
+def scene_reader(segmenter, keep_masks: bool = True):
+    """read(rgb, depth, camera) -> SceneObservation of a frame, or None when it shows no table:
+    perception as imagination reads its candidates with it (depth None: a generated image)."""
+    def read(rgb, depth, camera):
+        try:
+            return observe(rgb, depth, camera, segmenter, keep_masks=keep_masks)
+        except PerceptionError:
+            return None
+    return read

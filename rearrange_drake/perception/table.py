@@ -38,7 +38,7 @@ class TableView:
         x, y, w, h = cv2.boundingRect(mask.astype(np.uint8))
         box = (slice(y, y + h), slice(x, x + w))
         crop = mask[box]
-        points = _rays(self.camera)[box][crop] * self.depth[box][crop][:, None] + \
+        points = pixel_rays(self.camera)[box][crop] * self.depth[box][crop][:, None] + \
             self.camera.X_WC[:3, 3]
         out = [points, self.height[box][crop]]
         return out + [im[box][crop] for im in images]
@@ -46,7 +46,7 @@ class TableView:
     @property
     def points(self) -> np.ndarray:
         """Every pixel's world point (H, W, 3); for inspection, not for the hot path."""
-        return _rays(self.camera) * self.depth[..., None] + self.camera.X_WC[:3, 3]
+        return pixel_rays(self.camera) * self.depth[..., None] + self.camera.X_WC[:3, 3]
 
     def table_height_at(self, x: float, y: float) -> float:
         a, b, c = self.plane
@@ -76,7 +76,7 @@ def _ray_entry(camera: CameraModel):
     return _RAY_CACHE[key]
 
 
-def _rays(camera: CameraModel) -> np.ndarray:
+def pixel_rays(camera: CameraModel) -> np.ndarray:
     return _ray_entry(camera)[0]
 
 
@@ -95,7 +95,7 @@ def find_table(depth: np.ndarray, camera: CameraModel) -> TableView:
         raise PerceptionError(f"depth image is {depth.shape[1]}x{depth.shape[0]}, the camera "
                               f"{camera.width}x{camera.height}")
     d = np.where(np.isfinite(depth) & (depth > 0), depth, np.nan).astype(np.float32)
-    rays = _rays(camera)
+    rays = pixel_rays(camera)
     rx, ry, rz = _ray_axes(camera)
     t = camera.X_WC[:3, 3]
     z = rz * d + np.float32(t[2])

@@ -21,6 +21,7 @@ import math
 import numpy as np
 
 from rearrange_drake.geometry import inside_rectangle, obb_corners, obbs_overlap
+from rearrange_drake.scene import DEFAULT_TOLERANCE
 
 CLEARANCE = 0.01  # m kept between footprints when checking a placement
 BUFFER_GRID = 0.03  # m between candidate buffer spots
@@ -67,7 +68,8 @@ def blocked_by(item: Item, pose, where: dict, sizes: dict) -> list[str]:
             if n != item.name and obbs_overlap(c, _corners(sizes[n], p), CLEARANCE)]
 
 
-def plan_order(items, table_half, position_tol: float = 0.005, yaw_tol: float = 0.02,
+def plan_order(items, table_half, position_tol: float = DEFAULT_TOLERANCE.position,
+               yaw_tol: float = DEFAULT_TOLERANCE.yaw,
                reachable=lambda xy: True, max_passes: int | None = None,
                carriable=lambda name, frm, to: True,
                grip_clear=lambda name, frm, to, where: True) -> Order:
@@ -81,65 +83,93 @@ def plan_order(items, table_half, position_tol: float = 0.005, yaw_tol: float = 
     buffer move breaks a cycle, the first such move goes anyway: a preference, never a reason
     to give up."""
     items = list(items)
-    sizes = {i.name: i.size for i in items}
-    where = {i.name: i.start for i in items}
-    goals = {i.name: i.goal for i in items}
-    by_name = {i.name: i for i in items}
+    table = _Table(items, table_half, reachable, carriable, grip_clear)
     todo = [i.name for i in items if not _at_goal(i.start, i.goal, position_tol, yaw_tol)]
-    moves: list[OrderedMove] = []
     unmovable: dict[str, str] = {}
-    buffered: set[str] = set()
     limit = max_passes if max_passes is not None else 4 * len(items) + 4
     passes = 0
     while todo and passes < limit:
         passes += 1
-        progress = False
-        for name in list(todo):  # one pass over the list, the paper's loop
-            item = by_name[name]
-            # Its gripper's way down clear, and that of the others still to move once it
-            # stands at its goal (a cup put down beside a knife still to be picked).
-            if (not blocked_by(item, goals[name], where, sizes)
-                    and grip_clear(name, where[name], goals[name], where)
-                    and all(grip_clear(o, where[o], where[o], {o: where[o], name: goals[name]})
-                            for o in todo if o != name)):
-                moves.append(OrderedMove(name, where[name], goals[name], False))
-                where[name] = goals[name]
-                todo.remove(name)
-                progress = True
-            else:  # to the back of the list: the others go first
-                todo.remove(name)
-                todo.append(name)
-        if progress or not todo:
+        if table.commit_pass(todo) or not todo:
             continue
-        # A full pass committed nothing. A cycle (objects on each other's goals): buffer one
-        # object that blocks another's goal.
-        free = [n for n in todo if not blocked_by(by_name[n], goals[n], where, sizes)]
-        candidates = [n for n in todo if n not in buffered and n not in free]
-        spot = None
-        for name in candidates:
-            spot = find_buffer(by_name[name], where, goals, sizes, table_half, reachable,
-                               carriable)
-            if spot is not None:
-                moves.append(OrderedMove(name, where[name], spot, True))
-                where[name] = spot
-                buffered.add(name)
-                break
-        if spot is not None:
+        # A full pass committed nothing: a cycle (objects on each other's goals) is broken by
+        # a buffer move, else the first move only the gripper's way down held back goes.
+        if table.buffer_one(todo) or table.commit_first_unblocked(todo):
             continue
-        if free:  # only the gripper's way down held these back: the first goes now
-            name = free[0]
-            moves.append(OrderedMove(name, where[name], goals[name], False))
-            where[name] = goals[name]
-            todo.remove(name)
-            continue
-        for name in todo:
-            unmovable[name] = ("its goal stays blocked by " +
-                               ", ".join(blocked_by(by_name[name], goals[name], where, sizes))
-                               + " and no free buffer spot is within reach")
+        unmovable.update(table.blocked_reasons(todo))
         todo = []
     for name in todo:  # the pass limit ran out (should not happen: reported, never a hang)
         unmovable[name] = f"no collision-free order found in {limit} passes"
-    return Order(moves, unmovable, passes)
+    return Order(table.moves, unmovable, passes)
+
+
+class _Table:
+    """plan_order's working state: where each object stands now, the moves committed so far,
+    which objects were buffered already, and the checks plan_order was given."""
+
+    def __init__(self, items, table_half, reachable, carriable, grip_clear):
+        self.by_name = {i.name: i for i in items}
+        self.sizes = {i.name: i.size for i in items}
+        self.where = {i.name: i.start for i in items}
+        self.goals = {i.name: i.goal for i in items}
+        self.table_half, self.reachable = table_half, reachable
+        self.carriable, self.grip_clear = carriable, grip_clear
+        self.moves: list[OrderedMove] = []
+        self.buffered: set[str] = set()
+
+    def _blocked(self, name: str) -> list[str]:
+        return blocked_by(self.by_name[name], self.goals[name], self.where, self.sizes)
+
+    def _commit(self, name: str, to, buffer: bool) -> None:
+        self.moves.append(OrderedMove(name, self.where[name], to, buffer))
+        self.where[name] = to
+
+    def commit_pass(self, todo: list) -> bool:
+        """One pass over todo, the paper's loop: a move whose goal is free, and whose
+        gripper's way down (and that of the others still to move, once it stands at its
+        goal: a cup put down beside a knife still to be picked) is clear, is committed; the
+        others go to the back of the list. Whether any was committed."""
+        progress = False
+        for name in list(todo):
+            goal, where = self.goals[name], self.where
+            if (not self._blocked(name)
+                    and self.grip_clear(name, where[name], goal, where)
+                    and all(self.grip_clear(o, where[o], where[o], {o: where[o], name: goal})
+                            for o in todo if o != name)):
+                self._commit(name, goal, False)
+                todo.remove(name)
+                progress = True
+            else:
+                todo.remove(name)
+                todo.append(name)
+        return progress
+
+    def buffer_one(self, todo: list) -> bool:
+        """Moves one blocked, not yet buffered object to a buffer spot (find_buffer), if any
+        has one; whether it did."""
+        free = {n for n in todo if not self._blocked(n)}
+        for name in [n for n in todo if n not in self.buffered and n not in free]:
+            spot = find_buffer(self.by_name[name], self.where, self.goals, self.sizes,
+                               self.table_half, self.reachable, self.carriable)
+            if spot is not None:
+                self._commit(name, spot, True)
+                self.buffered.add(name)
+                return True
+        return False
+
+    def commit_first_unblocked(self, todo: list) -> bool:
+        """The first object whose goal is free goes now (only the gripper's way down held it
+        back: a preference); whether there was one."""
+        free = [n for n in todo if not self._blocked(n)]
+        if not free:
+            return False
+        self._commit(free[0], self.goals[free[0]], False)
+        todo.remove(free[0])
+        return True
+
+    def blocked_reasons(self, todo: list) -> dict[str, str]:
+        return {name: "its goal stays blocked by " + ", ".join(self._blocked(name))
+                + " and no free buffer spot is within reach" for name in todo}
 
 
 MAX_CARRY_CHECKS = 12  # free buffer spots checked for carrying at most (each costs IK)

@@ -11,65 +11,11 @@ import math
 import numpy as np
 
 from rearrange_drake.geometry import obb_corners, obbs_overlap, yaw_error
-from rearrange_drake.models import TABLE_HEIGHT, TABLE_SIZE, load_catalogue
-from rearrange_drake.planning.arm_model import solve_top_down
-from rearrange_drake.planning.grasp import closing_yaw, fingertip_height, grasp_point_xy
-from rearrange_drake.planning.motion import jaw_opening, palm_footprint, plan_move
+from rearrange_drake.models import TABLE_SIZE, load_catalogue
+from rearrange_drake.motion.jaws import jaw_opening, palm_footprint
+from rearrange_drake.motion.reach import Reach
 from rearrange_drake.planning.order import Item, interleave_arms, plan_order
-from rearrange_drake.scene import Move, Plan
-
-LIFT = 0.10  # m above the grasp, the approach and carry clearance checked by IK
-
-
-@dc.dataclass
-class Tolerance:
-    position: float = 0.005
-    yaw: float = 0.02
-
-
-class Reach:
-    """Memoised top-down reachability of grasps for a set of arms (ArmModel)."""
-
-    def __init__(self, arms):
-        self.arms = {a.name: a for a in arms}
-        self._cache: dict = {}
-
-    def solution(self, arm: str, label: str, pose) -> np.ndarray | None:
-        key = (arm, label, round(pose[0], 3), round(pose[1], 3), round(pose[2] % math.pi, 2))
-        if key not in self._cache:
-            model = self.arms[arm]
-            cls = load_catalogue()[label]
-            gxy = grasp_point_xy(cls, pose[:2], pose[2])
-            z = TABLE_HEIGHT + fingertip_height(cls)
-            q = solve_top_down(model, [gxy[0], gxy[1], z], closing_yaw(pose[2]), model.home)
-            if q is not None:  # and the approach from above
-                q = solve_top_down(model, [gxy[0], gxy[1], z + LIFT], closing_yaw(pose[2]), q)
-            self._cache[key] = q
-        return self._cache[key]
-
-    def arms_for(self, label: str, *poses) -> list[str]:
-        return [a for a in self.arms if all(self.solution(a, label, p) is not None
-                                            for p in poses)]
-
-    def carriers(self, label: str, pick, place) -> list[str]:
-        """The arms that reach both ends and can follow the whole move in one grasp (the
-        jaws turning on the way, no joint at a limit): motion.plan_move, whose jaw plans
-        execution chooses from (motion.schedule_move)."""
-        return [a for a in self.arms_for(label, pick, place) if self._carries(a, label, pick, place)]
-
-    def _carries(self, arm: str, label: str, pick, place) -> bool:
-        key = ("carry", arm, label, *(round(v, 3) for v in (*pick, *place)))
-        if key not in self._cache:
-            model = self.arms[arm]
-            self._cache[key] = plan_move(label, pick, place, model, model.home)[1] is not None
-        return self._cache[key]
-
-    def point_reachable(self, xy) -> bool:
-        """Whether some arm reaches a top-down grasp at table height here (any yaw)."""
-        return any(self.solution(a, "cell phone", (xy[0], xy[1], 0.0)) is not None or
-                   self.solution(a, "cell phone", (xy[0], xy[1], math.pi / 2)) is not None
-                   for a in self.arms)
-
+from rearrange_drake.scene import Move, Plan, Tolerance
 
 def _within(obs_pose, goal_pose, label, tol: Tolerance) -> bool:
     period = load_catalogue()[label].symmetry_period()
@@ -78,11 +24,30 @@ def _within(obs_pose, goal_pose, label, tol: Tolerance) -> bool:
 
 
 def make_plan(observation, goal, reach: Reach, tol: Tolerance = Tolerance()) -> Plan:
-    catalogue = load_catalogue()
+    """The moves that bring the observed objects to their goal slots (objects within `tol`
+    of theirs stay), in a collision-free order, each by an arm `reach` says can carry it
+    (turned where it stands first when no arm can in one grasp), the arms interleaved, the
+    jaws' opening narrowed beside neighbours; and what cannot be moved, with why."""
     if not goal.valid:
         return Plan((), observation.capture_id,
                     tuple((k, o.label, goal.reason or "no goal") for k, o in
                           enumerate(observation.objects)))
+    items, labels, unmovable = _items(observation, goal, tol)
+    movable, turned, cannot = _movable(items, labels, reach)
+    moves, stuck, order_unmovable = _ordered_moves(items, movable, labels, turned, reach, tol)
+    catalogue = load_catalogue()
+    moves = interleave_arms(moves, lambda label: catalogue[label].footprint(),
+                            defer=frozenset(int(name) for name in turned))  # two legs: last
+    moves = _with_openings(moves, observation)
+    unmovable += cannot + stuck + order_unmovable + _empty_slots(goal)
+    return Plan(tuple(moves), observation.capture_id, tuple(sorted(unmovable)))
+
+
+def _items(observation, goal, tol: Tolerance) -> tuple[list, dict, list]:
+    """The order's Items (name: the object's index as a string; an object already within
+    tolerance of its slot has its goal where it stands), their labels, and the objects with
+    no slot (index, label, why)."""
+    catalogue = load_catalogue()
     items, labels, unmovable = [], {}, []
     for k, (obj, slot_index) in enumerate(zip(observation.objects, goal.assignment)):
         if slot_index < 0:
@@ -95,10 +60,14 @@ def make_plan(observation, goal, reach: Reach, tol: Tolerance = Tolerance()) -> 
             target = start  # already tidy: stays (plan_order skips it)
         items.append(Item(str(k), catalogue[obj.label].footprint(), start, target))
         labels[str(k)] = obj.label
-    half = (TABLE_SIZE[0] / 2, TABLE_SIZE[1] / 2)
-    # A reachable goal first: an object no arm can carry stays (reported), the others go on.
-    movable = []
-    turned = {}  # item name -> yaw it is first turned to where it stands (a regrasp)
+    return items, labels, unmovable
+
+
+def _movable(items, labels, reach: Reach) -> tuple[list, dict, list]:
+    """Of the items that must move, those an arm reaches at both ends and can carry, in one
+    grasp or turned where they stand first; (movable items, name -> the yaw to turn to first,
+    the others as (index, label, why))."""
+    movable, turned, unmovable = [], {}, []
     for item in items:
         if item.start == item.goal:
             continue
@@ -117,11 +86,20 @@ def make_plan(observation, goal, reach: Reach, tol: Tolerance = Tolerance()) -> 
                 continue
             turned[item.name] = yaw
         movable.append(item)
+    return movable, turned, unmovable
+
+
+def _ordered_moves(items, movable, labels, turned, reach: Reach, tol: Tolerance):
+    """plan_order over the movable items (the others stand where they are), each leg given an
+    arm; an object one of whose legs no arm can carry after all stays where it stands, and
+    the order is made again around it (bounded: one more object stays per pass). (moves,
+    the objects left standing, the order's own unmovable), the last two as (index, label,
+    why)."""
+    half = (TABLE_SIZE[0] / 2, TABLE_SIZE[1] / 2)
     by_name = {i.name: i for i in items}
-    split = frozenset(int(name) for name in turned)  # moved in two legs: last where possible
     carriable = lambda name, frm, to: bool(reach.carriers(labels[name], frm, to))
-    stuck: dict[str, str] = {}  # objects left where they stand after all: name -> why
-    for _ in range(len(movable) + 1):  # bounded: each pass leaves one more object standing
+    stuck: dict[str, str] = {}  # name -> why
+    for _ in range(len(movable) + 1):
         active = [i for i in movable if i.name not in stuck]
         fixed = [dc.replace(i, goal=i.start) for i in items if i not in active]
         order = plan_order(active + fixed, half, tol.position, tol.yaw, reach.point_reachable,
@@ -129,21 +107,16 @@ def make_plan(observation, goal, reach: Reach, tol: Tolerance = Tolerance()) -> 
         moves, failed = _with_arms(order.moves, labels, by_name, turned, reach)
         if failed is None:
             break
-        # One of its legs cannot be carried: it stays, and the order is made again around it
-        # (the others' goals may overlap where it stands).
-        stuck[failed[0]] = failed[1]
-    unmovable += [(int(n), labels[n], why) for n, why in stuck.items()]
-    moves = interleave_arms(moves, lambda label: catalogue[label].footprint(),
-                            defer=split)
-    moves = _with_openings(moves, observation)
-    unmovable += [(int(n), labels[n], why) for n, why in order.unmovable.items()]
-    # A slot no observed object fills: something was not seen (occluded, knocked out of view).
+        stuck[failed[0]] = failed[1]  # the others' goals may overlap where it stands
+    as_rows = lambda why_by_name: [(int(n), labels[n], why) for n, why in why_by_name.items()]
+    return moves, as_rows(stuck), as_rows(order.unmovable)
+
+
+def _empty_slots(goal) -> list:
+    """Slots no observed object fills: something was not seen (occluded, knocked away)."""
     filled = {j for j in goal.assignment if j >= 0}
-    for j, slot in enumerate(goal.slots):
-        if j not in filled:
-            unmovable.append((-1, slot.label, "its goal slot is empty and no such object is "
-                                              "seen on the table"))
-    return Plan(tuple(moves), observation.capture_id, tuple(sorted(unmovable)))
+    return [(-1, slot.label, "its goal slot is empty and no such object is seen on the table")
+            for j, slot in enumerate(goal.slots) if j not in filled]
 
 
 PALM_MARGIN = 0.005  # m: a neighbour this much lower than the palm's underside still counts
@@ -152,8 +125,9 @@ PALM_MARGIN = 0.005  # m: a neighbour this much lower than the palm's underside 
 def palm_clear(labels: dict):
     """grip_clear for plan_order: whether the gripper's palm, coming down on an object (item
     name -> label in `labels`) at both ends of its move, keeps off the footprints of the
-    neighbours taller than its underside where they stand (a cup beside a knife: the palm
-    landed on the cup and held the fingers above the knife's handle)."""
+    neighbours taller than its underside where they stand: a palm on a cup holds the fingers
+    above the knife beside it
+    (test_planner: test_the_palm_coming_down_on_a_knife_must_clear_a_cup_not_a_fork)."""
     def clear(name, frm, to, where) -> bool:
         others = [(labels[other], at) for other, at in where.items() if other != name]
         return not any(palm_blocked(labels[name], pose, others) for pose in (frm, to))

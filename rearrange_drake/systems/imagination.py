@@ -12,9 +12,9 @@ from pydrake.systems.framework import LeafSystem
 
 from rearrange_drake.imagination.imagine import imagine_goal, rematch
 from rearrange_drake.scene import GoalScene
+from rearrange_drake.systems import POLL_PERIOD
 from rearrange_drake.timing import StageTimer
 
-UPDATE_PERIOD = 0.01
 
 
 def no_goal(reason: str = "nothing observed yet") -> GoalScene:
@@ -22,12 +22,14 @@ def no_goal(reason: str = "nothing observed yet") -> GoalScene:
 
 
 class ImaginationSystem(LeafSystem):
-    def __init__(self, imaginer, segmenter, spec, seed: int = 0,
+    def __init__(self, imaginer, read, spec, seed: int = 0,
                  reach=lambda pick_xy, place_xy: True, doable=None, fits=None,
-                 period: float = UPDATE_PERIOD, timer: StageTimer | None = None):
+                 period: float = POLL_PERIOD, timer: StageTimer | None = None):
+        """imaginer, read (perception.observe.scene_reader), reach, doable, fits: as
+        imagination.imagine.imagine_goal takes them; spec: the scenario's imagination section."""
         super().__init__()
         self._timer = timer or StageTimer()
-        self._imaginer, self._segmenter, self._spec = imaginer, segmenter, spec
+        self._imaginer, self._read, self._spec = imaginer, read, spec
         self._seed, self._reach, self._doable, self._fits = seed, reach, doable, fits
         self._observation = self.DeclareAbstractInputPort("observation",
                                                           AbstractValue.Make(object()))
@@ -52,7 +54,7 @@ class ImaginationSystem(LeafSystem):
         elif obs.objects:
             rng = np.random.default_rng([self._seed, int(attempts)])
             with self._timer.stage("imagination"):
-                new = imagine_goal(obs, self._imaginer, self._segmenter, self._spec, rng,
+                new = imagine_goal(obs, self._imaginer, self._read, self._spec, rng,
                                    self._reach, self._doable, self._fits)
             counters.SetAtIndex(1, attempts + 1)
         else:

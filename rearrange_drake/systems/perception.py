@@ -17,9 +17,9 @@ from rearrange_drake.perception.observe import observe
 from rearrange_drake.perception.segmenters import GroundTruthSegmenter
 from rearrange_drake.perception.table import PerceptionError
 from rearrange_drake.scene import CameraModel, SceneObservation
+from rearrange_drake.systems import POLL_PERIOD
 from rearrange_drake.timing import StageTimer
 
-CAPTURE_PERIOD = 0.01  # s: how often the request counter is checked
 
 
 def empty_observation(camera: CameraModel) -> SceneObservation:
@@ -27,7 +27,7 @@ def empty_observation(camera: CameraModel) -> SceneObservation:
 
 
 class PerceptionSystem(LeafSystem):
-    def __init__(self, camera: CameraModel, segmenter, period: float = CAPTURE_PERIOD,
+    def __init__(self, camera: CameraModel, segmenter, period: float = POLL_PERIOD,
                  timer: StageTimer | None = None):
         super().__init__()
         self._timer = timer or StageTimer()

@@ -8,15 +8,15 @@ that sit outside tolerance of their slots are ordered and assigned to arms (plan
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
-from rearrange_drake.planning.planner import Tolerance, make_plan
-from rearrange_drake.scene import Plan
+from rearrange_drake.planning.planner import make_plan
+from rearrange_drake.scene import Plan, Tolerance
+from rearrange_drake.systems import POLL_PERIOD
 from rearrange_drake.timing import StageTimer
 
-UPDATE_PERIOD = 0.01
 
 
 class PlannerSystem(LeafSystem):
-    def __init__(self, reach, tolerance: Tolerance = Tolerance(), period: float = UPDATE_PERIOD,
+    def __init__(self, reach, tolerance: Tolerance = Tolerance(), period: float = POLL_PERIOD,
                  timer: StageTimer | None = None):
         super().__init__()
         self._timer = timer or StageTimer()

@@ -10,6 +10,7 @@ import functools
 import math
 
 import numpy as np
+from pydrake.geometry import Cylinder, SceneGraph
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.inverse_kinematics import (DifferentialInverseKinematicsParameters,
                                                   DifferentialInverseKinematicsStatus,
@@ -20,7 +21,8 @@ from pydrake.multibody.tree import FixedOffsetFrame, Frame, ModelInstanceIndex
 from pydrake.solvers import Solve
 
 from rearrange_drake.models import TABLE_HEIGHT, TABLE_SIZE, TABLE_THICKNESS
-from rearrange_drake.robots import ARM_KINDS, ArmKind
+from rearrange_drake.models.parsing import new_parser
+from rearrange_drake.robots import ARM_KINDS, GRIPPER, ArmKind
 
 
 @dc.dataclass
@@ -115,7 +117,7 @@ VELOCITY_SHARE = 0.8  # of each joint's rated velocity that differential IK may 
 def diff_ik_parameters(arm: ArmModel) -> DifferentialInverseKinematicsParameters:
     """Drake's differential IK parameters for the arm, as execution runs it: DIFF_IK_PERIOD,
     its working joint limits, VELOCITY_SHARE of its rated joint speeds, no joint centering
-    (see rearrangement.make_diff_ik). The planner rolls out the same (motion.tracks)."""
+    (see systems.diff_ik). The planner rolls out the same (motion.schedule.tracks)."""
     params = DifferentialInverseKinematicsParameters(arm.plant.num_positions(),
                                                      arm.plant.num_velocities())
     params.set_time_step(DIFF_IK_PERIOD)
@@ -128,9 +130,8 @@ def diff_ik_parameters(arm: ArmModel) -> DifferentialInverseKinematicsParameters
 @functools.cache
 def mount_to_grasp() -> RigidTransform:
     """Pose of the gripper's grasp_frame in its mount frame, read from the gripper model."""
-    from rearrange_drake.station import GRIPPER_URL, new_parser
     plant = MultibodyPlant(0.0)
-    gripper = new_parser(plant).AddModels(url=GRIPPER_URL)[0]
+    gripper = new_parser(plant).AddModels(url=GRIPPER.url)[0]
     plant.Finalize()
     context = plant.CreateDefaultContext()
     return plant.CalcRelativeTransform(context, plant.GetFrameByName("mount", gripper),
@@ -139,8 +140,8 @@ def mount_to_grasp() -> RigidTransform:
 
 def make_arm_model(name: str, kind: ArmKind | str, X_WB: RigidTransform,
                    home=None) -> ArmModel:
-    from pydrake.geometry import SceneGraph
-    from rearrange_drake.station import new_parser
+    """The control plant of an arm of `kind` welded at X_WB, with a grasp_frame where the
+    station's gripper has its fingertip centre."""
     kind = ARM_KINDS[kind] if isinstance(kind, str) else kind
     plant = MultibodyPlant(0.0)
     scene_graph = SceneGraph()
@@ -183,8 +184,8 @@ PRISMATIC_MARGIN = 0.01  # m: and this far inside a prismatic joint's
 def joint_margins(plant, model, kind: ArmKind, limits) -> np.ndarray:
     """Per joint, how far inside its limits IK keeps: JOINT_MARGIN for revolute joints
     (TIAGo's soft limits sit 0.07 rad inside the hard ones; differential IK needs room to
-    track), PRISMATIC_MARGIN for prismatic ones (0.07 m of TIAGo's 0.29 m torso working range,
-    taken off both ends, left no IK for a remote 0.34 m from its shoulder), never more than a
+    track), PRISMATIC_MARGIN for prismatic ones (TIAGo's torso does the lifting near its
+    shoulder: test_motion: test_tiago_lifts_a_remote_close_to_its_shoulder), never more than a
     quarter of the range (limits: the working limits, (lower, upper))."""
     lower, upper = limits
     margins = np.empty(len(lower))
@@ -200,7 +201,6 @@ def joint_margins(plant, model, kind: ArmKind, limits) -> np.ndarray:
 def _cylinders(plant, scene_graph, model):
     """(body name, X_BG, radius, half length) of each collision shape of the arm's bodies (a
     shape other than a cylinder counts as a point at its origin)."""
-    from pydrake.geometry import Cylinder
     inspector = scene_graph.model_inspector()
     for body_index in plant.GetBodyIndices(model):
         body = plant.get_body(body_index)

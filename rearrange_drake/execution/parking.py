@@ -1,0 +1,78 @@
+"""Where the arms park so the camera sees the whole table: candidate gripper poses beside
+each arm's base, out of the camera's view, and how much of the table an arm hides."""
+
+import math
+
+import numpy as np
+from pydrake.math import RigidTransform
+
+from rearrange_drake.models import TABLE_HEIGHT, TABLE_SIZE
+from rearrange_drake.motion.arm_model import ArmModel, solve_ik, solve_top_down
+
+PARK_HEIGHT = 0.35  # m above the table
+PARK_HEIGHTS = (PARK_HEIGHT, PARK_HEIGHT + 0.1)  # tried in turn
+PARK_BACK = (0.05, 0.15, 0.0, 0.1)  # m outward from the arm's base (away from the table centre)
+PARK_SIDE = (0.15, -0.15, 0.25, -0.25, 0.0)  # m sideways from it
+
+
+def visible_points(arm: ArmModel, q, camera, table_half) -> int:
+    """How many samples of the arm's surface hide some of the table from the camera: points
+    whose line of sight lands on the table top."""
+    seen = 0
+    eye = camera.X_WC[:3, 3]
+    for p in arm.surface_samples(q):
+        if p[2] <= TABLE_HEIGHT:
+            continue
+        s = (eye[2] - TABLE_HEIGHT) / (eye[2] - p[2])  # the ray from the camera through p ...
+        hit = eye + s * (p - eye)  # ... meets the table plane here
+        if abs(hit[0]) <= table_half[0] and abs(hit[1]) <= table_half[1]:
+            seen += 1
+    return seen
+
+
+def table_hider(camera):
+    """f(arm, q) -> how many of the arm's surface samples hide the table from the camera."""
+    half = (TABLE_SIZE[0] / 2, TABLE_SIZE[1] / 2)
+    return lambda arm, q: visible_points(arm, q, camera, half)
+
+
+def park_candidates(arm: ArmModel, camera) -> list[RigidTransform]:
+    """Gripper poses beside the arm's base that the camera does not see and the arm can reach
+    (IK-checked, bounded by the offsets tried): park_target picks among them at each park."""
+    base = arm.X_WB.translation()
+    outward = np.array([base[0], base[1]]) / max(np.linalg.norm(base[:2]), 1e-9)
+    lateral = np.array([-outward[1], outward[0]])
+    out = []
+    for height in PARK_HEIGHTS:
+        z = TABLE_HEIGHT + height
+        for back in PARK_BACK:
+            for side in PARK_SIDE:
+                xy = base[:2] + back * outward + side * lateral
+                u, v = camera.project(np.array([xy[0], xy[1], z]))
+                if 0 <= u < camera.width and 0 <= v < camera.height:
+                    continue  # the gripper itself in view
+                yaw = math.atan2(lateral[1], lateral[0])
+                q = solve_top_down(arm, [xy[0], xy[1], z], yaw, arm.home)
+                if q is not None:
+                    out.append(arm.grasp_pose(q))
+    return out or [arm.grasp_pose(arm.home)]
+
+
+def park_target(arm: ArmModel, candidates, q_now, hides_table=None
+                ) -> tuple[RigidTransform, np.ndarray]:
+    """Of the arm's park candidates, the one reachable from its current joints that hides
+    least of the table (hides_table(arm, q) -> a count; None: all count the same), with its
+    joints; home when none is reachable."""
+    best = None
+    for pose in candidates:
+        q = solve_ik(arm, pose, q_now)
+        if q is None:
+            continue
+        score = hides_table(arm, q) if hides_table else 0
+        if best is None or score < best[0]:
+            best = (score, pose, q)
+        if score == 0:
+            break
+    if best is None:
+        return arm.grasp_pose(arm.home), arm.home
+    return best[1], best[2]

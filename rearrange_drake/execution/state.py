@@ -1,0 +1,185 @@
+"""The execution loop's state: plain frozen values, no Drake systems.
+
+`Execution` is everything the loop remembers between two updates (its phase, the round, the
+moves waiting and running, what each arm is commanded, what happened); `Readings` is what it
+reads from the robot at an update. `execution.executor.Executor.step` maps one to the next.
+"""
+
+import dataclasses as dc
+import enum
+
+import numpy as np
+from pydrake.math import RigidTransform
+from pydrake.trajectories import PiecewisePolynomial, PiecewisePose
+
+from rearrange_drake.motion.schedule import MoveSchedule
+from rearrange_drake.robots import GRIPPER
+from rearrange_drake.scene import Plan, SharedValue
+
+UPDATE_PERIOD = 0.02  # s between two steps of the loop
+EMPTY_GRASP = 0.003  # m: jaws this close after a lift hold nothing
+SETTLED_SPEED = 0.02  # rad/s: joints slower than this are still, the camera may look
+MAX_SETTLE = 5.0  # s waited at most for that after a park
+TRANSIT_SPEED_SHARE = 0.4  # of each joint's rated speed, in joint-space transits
+MIN_TRANSIT = 1.0  # s
+ARRIVAL_TOLERANCE = 0.0015  # m: at a checkpoint the fingertips must be this close to the command
+MAX_WAIT = 3.0  # s a move is held back, in all, at most
+CHECKPOINT_WINDOW = 1.5 * UPDATE_PERIOD  # s after a checkpoint in which an update still sees it
+
+
+class Phase(enum.Enum):
+    START = "start"  # nothing done yet: park every arm
+    PARK = "park"  # the arms go out of the camera's view; then capture
+    WAIT_PLAN = "wait_plan"  # waiting for the plan made from the capture
+    MOVE = "move"  # executing the plan's moves
+    DONE = "done"  # the loop has ended (Execution.reason says why)
+
+
+@dc.dataclass(frozen=True)
+class MoveRecord:
+    round: int
+    object_index: int
+    label: str
+    arm: str
+    buffer: bool
+    t_start: float
+    t_end: float
+    grasped: bool | None  # None until checked
+    path_xy: tuple  # the carried path (table plane), for plots
+    pick: tuple = ()  # the object's (x, y, yaw) where it was picked
+    place: tuple = ()  # and where it was to go
+    waited: float = 0.0  # s the move was held at its checkpoints for the arm to arrive
+    tracked: bool = True  # its schedule is one differential IK follows (motion.schedule.tracks)
+
+
+@dc.dataclass(frozen=True)
+class ArmCommand:
+    """What one arm is told to do from now on: a joint-space transit until joint_end (inf:
+    held in joint space), then the Cartesian pose schedule; and the jaw width throughout."""
+    joint: PiecewisePolynomial | None  # a joint-space transit, or None
+    joint_end: float  # the transit ends here; the Cartesian schedule takes over (inf: held)
+    pose: PiecewisePose
+    width: PiecewisePolynomial
+
+    def in_joint_space(self, t: float) -> bool:
+        return self.joint is not None and t < self.joint_end
+
+    def joints(self, t: float, home) -> np.ndarray:
+        """The joint command at t (home when the command has no transit)."""
+        if self.joint is None:
+            return np.asarray(home, float)
+        return self.joint.value(clamp(t, self.joint))[:, 0]
+
+    def pose_at(self, t: float) -> RigidTransform:
+        return RigidTransform(self.pose.GetPose(clamp(t, self.pose)).GetAsMatrix4())
+
+    def width_at(self, t: float) -> float:
+        return float(self.width.value(clamp(t, self.width))[0, 0])
+
+
+@dc.dataclass(frozen=True)
+class Busy:
+    """An arm at work until t_end: a move (record: its index in Execution.records) or a
+    back-off to a park pose (record None)."""
+    arm: str
+    t_end: float
+    t_lift: float | None  # when to check its grasp; None: checked, or nothing to check
+    record: int | None
+    region: tuple  # (x_min, y_min, x_max, y_max) of the table it works over, grown
+    schedule: MoveSchedule | None = None  # a move's schedule, as now timed (see hold_back)
+
+
+@dc.dataclass(frozen=True)
+class Execution(SharedValue):
+    phase: Phase = Phase.START
+    round: int = 0
+    capture: int = 0  # the capture requested last (PerceptionSystem's counter)
+    t_end: float = 0.0  # end of the current park of every arm
+    queue: tuple = ()  # moves not yet started this round, in the plan's order
+    busy: tuple = ()  # (Busy, ...): arms executing a move, or backing off, now
+    parked: tuple = ()  # arms out of the way at a park pose
+    failed: bool = False  # a grasp failed this round: start nothing more, then look again
+    commands: tuple = ()  # ((arm, ArmCommand), ...)
+    records: tuple = ()
+    retries: int = 0
+    skipped: tuple = ()  # ((round, object index, label, arm), ...): moves IK could not do here
+    reason: str = ""  # why execution ended
+
+    @property
+    def done(self) -> bool:
+        return self.phase is Phase.DONE
+
+    def command(self, arm: str) -> ArmCommand:
+        for name, command in self.commands:
+            if name == arm:
+                return command
+        raise KeyError(arm)
+
+    def with_command(self, arm: str, command: ArmCommand) -> "Execution":
+        rest = tuple(c for c in self.commands if c[0] != arm)
+        return dc.replace(self, commands=rest + ((arm, command),))
+
+
+@dc.dataclass(frozen=True)
+class ArmReading:
+    """One arm as measured at an update."""
+    q: np.ndarray
+    v: np.ndarray
+    gripper_width: float  # m between the jaws
+
+
+@dc.dataclass(frozen=True)
+class Readings:
+    """What the loop reads at an update: every arm, and the planner's latest plan."""
+    arms: dict  # arm name -> ArmReading
+    plan: Plan
+
+
+def hold_pose(pose: RigidTransform, t: float) -> PiecewisePose:
+    return PiecewisePose.MakeLinear([t, t + 1.0], [pose, pose])
+
+
+def constant_width(t: float, width: float = GRIPPER.stroke) -> PiecewisePolynomial:
+    return PiecewisePolynomial.ZeroOrderHold([t, t + 1.0], np.array([[width, width]]))
+
+
+def transit(waypoints, t0: float, v_max) -> tuple[PiecewisePolynomial, float]:
+    """A smooth joint-space move through waypoints (zero end velocities), each leg at most
+    TRANSIT_SPEED_SHARE of the rated joint speeds v_max, and its end time."""
+    times = [t0]
+    for a, b in zip(waypoints, waypoints[1:]):
+        times.append(times[-1] + max(MIN_TRANSIT / 2, float(
+            np.max(np.abs(b - a) / (TRANSIT_SPEED_SHARE * v_max)))))
+    traj = PiecewisePolynomial.CubicWithContinuousSecondDerivatives(
+        times, np.column_stack(waypoints), np.zeros(len(waypoints[0])),
+        np.zeros(len(waypoints[0])))
+    return traj, times[-1]
+
+
+def due_checkpoint(schedule: MoveSchedule, t: float, waited: float) -> float | None:
+    """The checkpoint of the schedule reached at t (within CHECKPOINT_WINDOW), if the move may
+    still wait (waited + the wait so far <= MAX_WAIT). Checkpoints: the jaws closing, the jaws
+    opening, the end."""
+    for c in (*schedule.width_times[1:], schedule.end):
+        if 0.0 <= t - c < CHECKPOINT_WINDOW and waited + (t - c) <= MAX_WAIT:
+            return c
+    return None
+
+
+def still_coming(here, target, joint_speeds) -> bool:
+    """Whether to wait for an arm at a checkpoint: not there yet and still moving. One that
+    stopped short (held up by the table, by the object it sets down) is not waited for."""
+    return (float(np.linalg.norm(np.subtract(here, target))) > ARRIVAL_TOLERANCE
+            and float(np.max(np.abs(joint_speeds))) > SETTLED_SPEED)
+
+
+def still_busy(busy, t: float) -> tuple:
+    """The work not finished at t. Work ends once its end has passed: a move held back at its
+    end checkpoint ends at t, and stays until the next update looks again whether its arm has
+    arrived, so the next transit never starts below the retreat
+    (test_execution: test_a_move_held_at_its_end_stays_busy_until_its_arm_arrives)."""
+    return tuple(b for b in busy if t <= b.t_end)
+
+
+def clamp(t: float, traj) -> float:
+    return min(max(t, traj.start_time()), traj.end_time())

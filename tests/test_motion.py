@@ -1,0 +1,236 @@
+"""motion: arm models and IK, reach, jaw plans, transits, move schedules and the rollout of
+differential IK along them."""
+
+import math
+
+import numpy as np
+import pytest
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
+
+from rearrange_drake.execution.executor import TRANSIT_Z
+from rearrange_drake.execution.state import transit
+from rearrange_drake.geometry import obb_corners, obbs_overlap
+from rearrange_drake.models import TABLE_HEIGHT, load_catalogue
+from rearrange_drake.motion import jaws
+from rearrange_drake.motion.arm_model import (PRISMATIC_MARGIN, ik_branches, solve_ik,
+                                              solve_top_down, top_down_rotation)
+from rearrange_drake.motion.jaws import (APPROACH, ARM_TABLE_CLEARANCE, CARRY, FINGER_CLEARANCE,
+                                         JAW_MARGIN, RELEASE_MARGIN, finger_footprints,
+                                         jaw_opening, move_geometry, move_jaw_plans, plan_move)
+from rearrange_drake.motion.reach import Reach
+from rearrange_drake.motion.schedule import _schedule, schedule_move, tracks
+from rearrange_drake.motion.transit import TRANSIT_HEIGHT, crossing_sink, transit_waypoints
+from rearrange_drake.scene import Move
+from rearrange_drake.systems.diff_ik import make_diff_ik
+
+KNIFE_MOVE = Move(0, "knife", "ur3", (0.06, -0.12, 2.0), (0.0, -0.2, math.pi / 2), False)
+
+
+def test_move_schedule_shape(ur3):
+    s = schedule_move(KNIFE_MOVE, ur3, 5.0, ur3.home)
+    assert s is not None and s.times[0] == 5.0 and np.all(np.diff(s.times) > 0)
+    z = np.array([p.translation()[2] for p in s.poses])
+    grasp_z = TABLE_HEIGHT + 0.003
+    assert z[0] == pytest.approx(grasp_z + APPROACH)  # starts above the pick
+    assert z.min() == pytest.approx(grasp_z, abs=1e-9)  # down to the fingertip height
+    assert np.isclose(z, grasp_z + CARRY).sum() >= 10  # carried along the LfD path
+    # Open (knife 20 mm + margin), closed, and only a little open to let go.
+    assert s.widths == pytest.approx([0.05, 0.0, 0.032])
+    assert s.width_times[1] < s.t_lift < s.width_times[2]
+    # The jaws turn by exactly the object's yaw change.
+    first, last = s.poses[0].rotation(), s.poses[-1].rotation()
+    turn = math.atan2(last.col(1)[1], last.col(1)[0]) - math.atan2(first.col(1)[1],
+                                                                   first.col(1)[0])
+    assert math.remainder(turn - (math.pi / 2 - 2.0), 2 * math.pi) == pytest.approx(0, abs=1e-6)
+
+
+def test_shifted_schedule_keeps_its_shape(ur3):
+    s = schedule_move(KNIFE_MOVE, ur3, 0.0, ur3.home)
+    later = s.shifted(3.5)
+    np.testing.assert_allclose(later.times, np.array(s.times) + 3.5)
+    np.testing.assert_allclose(later.width_times, np.array(s.width_times) + 3.5)
+    assert later.t_lift == pytest.approx(s.t_lift + 3.5) and later.poses == s.poses
+
+
+def test_a_transit_stays_high_where_the_arm_changes_its_branch(tiago):
+    # TIAGo from above a placed apple to above the next pick: the two IK solutions lie on
+    # different branches. Risen first (IK chains on each branch), the branch change happens
+    # high up and the fingertips never go below where they start or end.
+    q_from = solve_top_down(tiago, [-0.124, 0.014, 0.85], 0.3, tiago.home)
+    q_to = solve_top_down(tiago, [-0.11, 0.13, 0.884], 1.2, tiago.home)
+    assert np.max(np.abs(q_to - q_from)) > 2.0  # a branch change
+    waypoints = transit_waypoints(tiago, q_from, q_to, TABLE_HEIGHT + TRANSIT_HEIGHT)
+    np.testing.assert_allclose(waypoints[0], q_from)
+    np.testing.assert_allclose(waypoints[-1], q_to)
+    traj, end = transit(waypoints, 0.0, tiago.plant.GetVelocityUpperLimits())
+    heights = [tiago.grasp_pose(traj.value(t).ravel()).translation()[2]
+               for t in np.linspace(0.0, end, 50)]
+    assert min(heights) > 0.85 - 0.005
+    assert max(heights) > 0.85 + 0.08
+    # An arm already where it is sent, above the transit height (a park): still a transit.
+    q_high = waypoints[2]
+    still = transit_waypoints(tiago, q_high, q_high, TABLE_HEIGHT + 0.1)
+    assert len(still) == 2
+    transit(still, 0.0, tiago.plant.GetVelocityUpperLimits())
+
+
+def test_tiago_crosses_a_change_of_branch_with_its_torso_up(tiago):
+    # A random table's park after a fork's release: from the retreat above the fork to the
+    # park beside the base, the elbow and wrist change branch (in joint space the gripper
+    # swung down to 9 cm above the table).
+    q_retreat = np.array([0.1355, 2.1131, 0.7533, 1.3344, 1.6267, -0.7589, 1.3593, -0.898])
+    q_park = np.array([0.2497, 1.6597, 1.0208, -2.2302, 2.2862, -2.0179, 1.247, 0.9768])
+    waypoints = transit_waypoints(tiago, q_retreat, q_park, TRANSIT_Z)
+    assert crossing_sink(tiago, waypoints[1], waypoints[-2]) > 0.1  # the bare crossing
+    assert max(q[0] for q in waypoints) > 0.33  # the torso goes up for it
+    traj, end = transit(waypoints, 0.0, tiago.plant.GetVelocityUpperLimits())
+    start = tiago.grasp_pose(q_retreat).translation()
+    lowest = math.inf
+    for t in np.linspace(0.0, end, 200):
+        p = tiago.grasp_pose(traj.value(t).ravel()).translation()
+        if math.dist(p[:2], start[:2]) > 0.05:  # away from the rise above the fork
+            lowest = min(lowest, p[2])
+    assert lowest > TABLE_HEIGHT + 0.15
+
+
+def test_tiago_keeps_its_shoulder_off_the_table(tiago):
+    # Reaching across the table to its near right with the torso all the way down, the
+    # shoulder's link lies on the table top.
+    q = solve_top_down(tiago, [0.286, 0.01, TABLE_HEIGHT + 0.005], 0.0, tiago.home)
+    assert q is not None and tiago.table_clearance(q) >= ARM_TABLE_CLEARANCE
+    low = q.copy()
+    low[0] = 0.0  # torso all the way down
+    assert tiago.table_clearance(low) < ARM_TABLE_CLEARANCE
+    assert tiago.lower[0] >= 0.06 and tiago.upper[0] == pytest.approx(0.35)
+
+
+def test_ik_branches_are_distinct_solutions_of_the_same_pose(ur3):
+    pose = RigidTransform(top_down_rotation(0.4), [0.1, -0.15, TABLE_HEIGHT + 0.1])
+    branches = list(ik_branches(ur3, pose, ur3.home))
+    assert len(branches) >= 2
+    for k, q in enumerate(branches):
+        np.testing.assert_allclose(ur3.grasp_pose(q).translation(), pose.translation(), atol=2e-4)
+        assert all(np.max(np.abs(q - other)) > 1.0 for other in branches[:k])
+
+
+def test_jaws_open_narrower_beside_a_neighbour():
+    width = load_catalogue()["fork"].grasp.width
+    fork = (0.0, 0.0, 0.0)  # along x: the jaws close along y
+    assert jaw_opening("fork", fork) == pytest.approx(width + JAW_MARGIN)
+    # A knife laid parallel 4.5 cm away (a tidy row of cutlery): the fingers keep clear of it.
+    knife = obb_corners([-0.03, 0.045], load_catalogue()["knife"].footprint(), 0.0)
+    opening = jaw_opening("fork", fork, [knife])
+    assert width + RELEASE_MARGIN <= opening < width + JAW_MARGIN
+    assert not any(obbs_overlap(f, knife, FINGER_CLEARANCE)
+                   for f in finger_footprints("fork", fork, opening))
+    # Too close for any finger room: the narrowest opening that still lets go.
+    touching = obb_corners([-0.03, 0.02], load_catalogue()["knife"].footprint(), 0.0)
+    assert jaw_opening("fork", fork, [touching]) == pytest.approx(width + RELEASE_MARGIN)
+
+
+def test_tiagos_differential_ik_follows_a_move_near_its_joint_limits(tiago):
+    """A banana turned 2.2 rad and carried towards TIAGo's base: its top-down postures lie
+    against the limits of shoulder and wrist. Kinematically (no physics), differential IK must
+    follow the whole schedule from the posture it was planned on."""
+    move = Move(0, "banana", "tiago", (0.2, 0.04, 0.349), (0.11, 0.095, 4.707), False)
+    s = schedule_move(move, tiago, 0.0, tiago.home)
+    assert s is not None
+    worst, _ = _integrator_lag(tiago, s)
+    assert worst < 0.005, f"differential IK fell {worst * 1000:.1f} mm behind its command"
+
+
+def _integrator_lag(arm, s):
+    """Drake's differential IK integrator (as execution builds it), kinematically, along a
+    schedule from its q_above: the worst position (m) and angle (rad) it falls behind."""
+    poses = s.pose_trajectory()
+
+    class Command(LeafSystem):
+        def __init__(self):
+            super().__init__()
+            self.DeclareAbstractOutputPort(
+                "X", lambda: AbstractValue.Make(RigidTransform()),
+                lambda c, o: o.set_value(poses.GetPose(min(c.get_time(), s.end))))
+
+    builder = DiagramBuilder()
+    ik = builder.AddSystem(make_diff_ik(arm))
+    command = builder.AddSystem(Command())
+    builder.Connect(command.get_output_port(), ik.GetInputPort("X_AE_desired"))
+    simulator = Simulator(builder.Build())
+    ik_context = ik.GetMyMutableContextFromRoot(simulator.get_mutable_context())
+    ik.SetPositions(ik_context, s.q_above)
+    worst, worst_angle = 0.0, 0.0
+    for t in np.arange(0.1, s.end, 0.1):
+        simulator.AdvanceTo(t)
+        X = arm.grasp_pose(ik.GetOutputPort("joint_positions").Eval(ik_context))
+        X_desired = poses.GetPose(t)
+        worst = max(worst, float(np.linalg.norm(X.translation() - X_desired.translation())))
+        worst_angle = max(worst_angle, (X.rotation().inverse() @ X_desired.rotation())
+                          .ToAngleAxis().angle())
+    return worst, worst_angle
+
+
+def test_a_move_differential_ik_cannot_follow_gets_another_jaw_plan(tiago):
+    """TIAGo turning a cup where it stands, from a branch with its wrist roll near its limit:
+    IK finds every pose of the first jaw plan, but differential IK drives the wrist roll into
+    its limit and sticks, 0.6 rad short of the turn. schedule_move rolls each plan out
+    (motion.schedule.tracks) and takes one the integrator follows; the rollout agrees with the
+    integrator itself on both."""
+    move = Move(0, "cup", "tiago", (-0.3, 0.25, 1.049), (-0.2997, 0.2496, 6.2792), False)
+    q_near_limit = np.array([0.285, 0.087, 1.021, -0.969, 2.169, 0.898, -0.76, 2.024])
+    g = move_geometry(move.label, move.pick, move.place)
+    first = _schedule(move, g, next(move_jaw_plans(move.label, move.pick, move.place, tiago,
+                                                   q_near_limit, g)), 0.0)
+    assert not tracks(tiago, first)
+    assert _integrator_lag(tiago, first)[1] > 0.3
+    chosen = schedule_move(move, tiago, 0.0, q_near_limit)
+    assert chosen.tracked and tracks(tiago, chosen)
+    worst, worst_angle = _integrator_lag(tiago, chosen)
+    assert worst < 0.005 and worst_angle < 0.02
+
+
+def test_tiago_lifts_a_remote_close_to_its_shoulder(tiago):
+    """0.34 m from TIAGo's shoulder the arm is folded at its elbow limit and the torso does the
+    lifting: with 0.07 m kept off both ends of the torso's range (a revolute joint's margin)
+    no IK exists 2 cm above the grasp."""
+    assert tiago.margins[0] == PRISMATIC_MARGIN and tiago.margins[1] > PRISMATIC_MARGIN
+    _, plan = plan_move("remote", (0.17, 0.22, 1.745), (-0.051, -0.031, 4.709), tiago,
+                        tiago.home)
+    assert plan is not None
+
+
+def test_a_carried_object_keeps_clear_of_the_arms_own_links(ur3):
+    # A random table's cell phone near the UR3's base, to be turned by -2.7 rad on the way:
+    # without the check, the turn swings the phone's far end into the upper arm.
+    pick, place = (0.0573, -0.2170, 2.7183), (-0.0551, -0.2619, 6.2824)
+    held = jaws.held_box("cell phone")
+    g = jaws.plan_move("cell phone", pick, place, ur3, ur3.home)[0]
+    args = (pick[2], place[2], ur3, [*g.pick_xy, g.z], [*g.place_xy, g.z], g.path, ur3.home,
+            jaws.APPROACH, g.carry)
+    blind = jaws.plan_jaws(*args)  # the check off
+    assert blind is not None
+
+    def worst(plan):  # the smallest clearance along the carry, at carry height
+        flip = math.remainder(plan.pick_yaw - pick[2] - math.pi / 2, 2 * math.pi)
+        turn, a = plan.turn, plan.pick_yaw
+        q, lowest = plan.q_above, math.inf
+        for u in np.linspace(0.0, 1.0, 30):
+            xy = [np.interp(u, np.linspace(0, 1, len(g.path)), g.path[:, k]) for k in range(2)]
+            X = jaws._top_down(xy, g.z + g.carry, a + u * turn)
+            q = solve_ik(ur3, X, q)
+            lowest = min(lowest, jaws.held_clearance(ur3, q, X, held, flip))
+        return lowest
+
+    assert worst(blind) < jaws.HELD_CLEARANCE
+    checked = jaws.plan_jaws(*args, held)
+    assert checked is None or worst(checked) >= jaws.HELD_CLEARANCE
+
+
+def test_reach_answers_for_points_and_objects_alike(ur3):
+    reach = Reach([ur3])
+    assert reach.point_reachable((0.0, -0.15))
+    assert not reach.point_reachable((0.45, 0.3))  # the far corner, 0.86 m from the shoulder
+    assert reach.arms_for("knife", (0.06, -0.12, 2.0)) == ["ur3"]
+    assert reach.arms_for("knife", (0.45, 0.3, 0.0)) == []

@@ -1,0 +1,141 @@
+"""planning.planner: from an observation and a goal to a Plan (order, arms, jaw openings,
+what cannot move)."""
+
+import math
+
+import pytest
+
+from conftest import observed, scene
+from rearrange_drake.geometry import obb_corners, obbs_overlap
+from rearrange_drake.models import load_catalogue
+from rearrange_drake.motion.jaws import JAW_MARGIN
+from rearrange_drake.motion.reach import Reach
+from rearrange_drake.planning.planner import _footprint, make_plan, palm_clear, regrasp_yaw
+from rearrange_drake.scene import GoalScene, GoalSlot
+
+
+def test_plan_orders_assigns_and_skips_tidy_objects(ur3):
+    objects = [observed(0, "fork", (-0.15, -0.15), 0.5), observed(1, "knife", (0.06, -0.12), 2.0),
+               observed(2, "spoon", (0.15, -0.25), math.pi / 2)]
+    slots = [GoalSlot("fork", (-0.05, -0.18), math.pi / 2), GoalSlot("knife", (0.0, -0.18),
+                                                                     math.pi / 2),
+             GoalSlot("spoon", (0.15, -0.25), math.pi / 2)]
+    obs, goal = scene(objects, slots, [0, 1, 2])
+    plan = make_plan(obs, goal, Reach([ur3]))
+    assert [m.label for m in plan.moves] == ["fork", "knife"]  # the spoon is already tidy
+    assert all(m.arm == "ur3" and not m.buffer for m in plan.moves)
+    assert plan.moves[0].place == (-0.05, -0.18, math.pi / 2) and not plan.unmovable
+
+
+def test_goal_out_of_reach_is_reported_and_the_rest_planned(ur3):
+    objects = [observed(0, "fork", (-0.15, -0.15), 0.5), observed(1, "knife", (0.06, -0.12), 2.0)]
+    slots = [GoalSlot("fork", (0.45, 0.30), 0.0), GoalSlot("knife", (0.0, -0.18), math.pi / 2)]
+    obs, goal = scene(objects, slots, [0, 1])
+    plan = make_plan(obs, goal, Reach([ur3]))
+    assert [m.label for m in plan.moves] == ["knife"]
+    assert plan.unmovable == ((0, "fork", "no arm reaches its goal"),)
+
+
+def test_swap_in_a_plan_uses_a_buffer(ur3):
+    objects = [observed(0, "knife", (-0.08, -0.18), math.pi / 2),
+               observed(1, "knife", (0.08, -0.18), math.pi / 2)]
+    # Force the swap: knife 0 to knife 1's place and back (an assignment made elsewhere).
+    slots = [GoalSlot("knife", (0.08, -0.18), math.pi / 2 + 0.5),
+             GoalSlot("knife", (-0.08, -0.18), math.pi / 2 + 0.5)]
+    obs, goal = scene(objects, slots, [0, 1])
+    plan = make_plan(obs, goal, Reach([ur3]))
+    assert [m.buffer for m in plan.moves].count(True) == 1 and len(plan.moves) == 3
+
+
+def test_invalid_goal_gives_an_empty_plan_with_the_reason():
+    obs, _ = scene([observed(0, "fork", (0, 0), 0)], [], [-1])
+    goal = GoalScene((), (-1,), 1, "", "", (), -1, 0.0, None, "no imagined scene holds it")
+    plan = make_plan(obs, goal, Reach([]))
+    assert plan.done and plan.unmovable == ((0, "fork", "no imagined scene holds it"),)
+
+
+def test_an_empty_goal_slot_is_reported_not_done(ur3):
+    objects = [observed(0, "fork", (-0.05, -0.18), math.pi / 2)]
+    slots = [GoalSlot("fork", (-0.05, -0.18), math.pi / 2), GoalSlot("fork", (0.05, -0.18),
+                                                                     math.pi / 2)]
+    obs, goal = scene(objects, slots, [0])
+    plan = make_plan(obs, goal, Reach([ur3]))
+    assert plan.done  # nothing that can be seen needs to move ...
+    assert plan.unmovable == ((-1, "fork", "its goal slot is empty and no such object is seen "
+                                           "on the table"),)  # ... but one fork is missing
+
+
+class _TurnLimitedReach:
+    """Stands in for Reach: one arm that carries anything turning at most `limit` rad."""
+
+    def __init__(self, limit):
+        self.limit = limit
+
+    def carriers(self, label, pick, place):
+        return ["arm"] if abs(math.remainder(place[2] - pick[2], 2 * math.pi)) <= self.limit \
+            else []
+
+
+def test_a_turn_too_large_for_one_grasp_is_split_by_turning_in_place_first():
+    reach = _TurnLimitedReach(1.6)
+    start, goal = (0.0, 0.0, 0.0), (0.2, 0.1, 3.0)
+    yaw = regrasp_yaw(reach, "fork", start, goal, [])
+    assert yaw is not None
+    assert reach.carriers("fork", start, (0, 0, yaw)) and reach.carriers("fork", (0, 0, yaw), goal)
+    # A neighbour where the turned fork would sweep: that yaw is not used.
+    blocker = _footprint("knife", (0.06 * math.cos(yaw), 0.06 * math.sin(yaw), yaw))
+    other = regrasp_yaw(reach, "fork", start, goal, [blocker])
+    assert other is None or abs(math.remainder(other - yaw, 2 * math.pi)) > 0.1
+    # Nothing helps when even half the turn is too much.
+    assert regrasp_yaw(_TurnLimitedReach(0.3), "fork", start, goal, []) is None
+
+
+def test_a_plan_narrows_the_jaws_beside_what_stands_there_when_the_move_starts(ur3):
+    objects = [observed(0, "fork", (0.0, -0.15), 0.0), observed(1, "fork", (0.0, -0.11), 0.0),
+               observed(2, "knife", (0.15, -0.25), 0.0)]
+    slots = [GoalSlot("fork", (-0.1, -0.2), 0.0), GoalSlot("fork", (0.0, -0.11), 0.0),
+             GoalSlot("knife", (0.2, -0.15), 0.0)]
+    obs, goal = scene(objects, slots, [0, 1, 2])
+    plan = make_plan(obs, goal, Reach([ur3]))
+    by_object = {m.object_index: m for m in plan.moves}
+    assert by_object[0].opening < 0.02 + JAW_MARGIN  # its twin lies 4 cm beside it
+    assert by_object[2].opening == pytest.approx(0.02 + JAW_MARGIN)  # room all round
+
+
+def test_an_object_no_arm_can_carry_to_its_buffer_stays_and_the_others_keep_off_it(
+        ur3, monkeypatch):
+    import rearrange_drake.planning.planner as planner
+    from rearrange_drake.planning.order import plan_order
+
+    class ForkOnlyToItsGoal(Reach):  # as if a joint limit stopped every other way
+        def carriers(self, label, pick, place):
+            if label == "fork" and math.dist(place[:2], (0.06, -0.18)) > 1e-6:
+                return []
+            return super().carriers(label, pick, place)
+
+    # An order that checks buffer spots for reach only (what the planner's own check, which
+    # the order now makes too, may still miss): the fork's buffer leg comes to the planner.
+    monkeypatch.setattr(planner, "plan_order",
+                        lambda *a, carriable=None, **k: plan_order(*a, **k))
+    objects = [observed(0, "fork", (-0.06, -0.18), math.pi / 2),
+               observed(1, "knife", (0.06, -0.18), math.pi / 2)]
+    slots = [GoalSlot("fork", (0.06, -0.18), math.pi / 2),
+             GoalSlot("knife", (-0.06, -0.18), math.pi / 2)]
+    obs, goal = scene(objects, slots, [0, 1])
+    plan = make_plan(obs, goal, ForkOnlyToItsGoal([ur3]))
+    assert (0, "fork", "no arm can carry it to its buffer spot") in plan.unmovable
+    assert all(m.object_index != 0 for m in plan.moves)
+    fork = obb_corners((-0.06, -0.18), load_catalogue()["fork"].footprint(), math.pi / 2)
+    for m in plan.moves:  # nothing is put down where the fork still stands
+        size = load_catalogue()[m.label].footprint()
+        assert not obbs_overlap(obb_corners(m.place[:2], size, m.place[2]), fork, 0.0)
+
+
+def test_the_palm_coming_down_on_a_knife_must_clear_a_cup_not_a_fork():
+    clear = palm_clear({"k": "knife", "c": "cup", "f": "fork"})
+    knife = (-0.1, 0.01, 2.706)  # a random table's: the cup stood 8 cm from its grasp point
+    cup, fork = (0.001, 0.052, 0.009), (0.001, 0.052, 2.706)
+    assert not clear("k", knife, knife, {"k": knife, "c": cup})  # taller than the palm's underside
+    assert clear("k", knife, knife, {"k": knife, "f": fork})  # flat: the palm passes over it
+    assert clear("k", knife, knife, {"k": knife, "c": (0.15, 0.15, 0.0)})  # farther off
+

@@ -1,0 +1,119 @@
+"""The LeafSystems on their own (FixValue on the inputs, Eval the outputs, as Drake's own
+custom_test.py does), and the rearrangement embedded in a user's diagram."""
+
+import math
+
+import numpy as np
+import pytest
+from pydrake.common.value import AbstractValue
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import VectorLogSink
+
+from conftest import ROOT, observed, scene
+from rearrange_drake.motion.reach import Reach
+from rearrange_drake.rearrangement import add_rearrangement
+from rearrange_drake.robots import GRIPPER
+from rearrange_drake.run import build_simulation
+from rearrange_drake.scenario import load_scenario
+from rearrange_drake.scene import GoalSlot, Plan
+from rearrange_drake.station import make_station
+from rearrange_drake.systems.command_selector import JointCommandSelector
+from rearrange_drake.systems.lfd_source import LfdTrajectorySource
+from rearrange_drake.systems.planner import PlannerSystem
+
+
+def _fix_arm(system, context, arm, q, width=GRIPPER.stroke):
+    nv = arm.plant.num_velocities()
+    system.GetInputPort("ur3.state").FixValue(context, np.concatenate([q, np.zeros(nv)]))
+    system.GetInputPort("ur3.gripper_state").FixValue(context, [width, 0.0])
+
+
+def test_lfd_source_holds_home_then_parks_and_asks_for_a_capture(ur3):
+    source = LfdTrajectorySource({"ur3": ur3}, {"ur3": [ur3.grasp_pose(ur3.home)]})
+    context = source.CreateDefaultContext()
+    source.GetInputPort("plan").FixValue(context, AbstractValue.Make(Plan((), 0)))
+    _fix_arm(source, context, ur3, ur3.home)
+    np.testing.assert_array_equal(source.GetOutputPort("ur3.joint_command").Eval(context),
+                                  ur3.home)
+    assert source.GetOutputPort("ur3.gripper_width").Eval(context)[0] == GRIPPER.stroke
+    assert source.GetOutputPort("capture_request").Eval(context)[0] == 0
+    assert source.GetOutputPort("done").Eval(context)[0] == 0
+    simulator = Simulator(source, context)
+    simulator.AdvanceTo(0.001)  # the update at t = 0 parks the arm
+    assert source.execution(context).parked == ("ur3",)
+    assert source.GetOutputPort("ur3.use_joint_command").Eval(context)
+    # In joint space, differential IK is given the arm's own pose (asked for no motion).
+    desired = source.GetOutputPort("ur3.X_WG_desired").Eval(context)
+    assert desired.IsNearlyEqualTo(ur3.grasp_pose(ur3.home), 1e-9)
+    simulator.AdvanceTo(source.execution(context).t_end + 0.05)  # parked and still
+    assert source.GetOutputPort("capture_request").Eval(context)[0] == 1
+
+
+def test_planner_system_plans_once_per_capture(ur3):
+    planner = PlannerSystem(Reach([ur3]))
+    context = planner.CreateDefaultContext()
+    obs, goal = scene([observed(0, "fork", (-0.15, -0.15), 0.5)],
+                      [GoalSlot("fork", (-0.05, -0.18), math.pi / 2)], [0], capture_id=3)
+    planner.GetInputPort("observation").FixValue(context, AbstractValue.Make(obs))
+    planner.GetInputPort("goal").FixValue(context, AbstractValue.Make(goal))
+    assert planner.GetOutputPort("plan").Eval(context).plan_id == 0  # nothing planned yet
+    Simulator(planner, context).AdvanceTo(0.001)
+    plan = planner.GetOutputPort("plan").Eval(context)
+    assert plan.plan_id == 3 and [m.label for m in plan.moves] == ["fork"]
+    assert plan.moves[0].arm == "ur3"
+
+
+def test_joint_command_selector_picks_its_source():
+    selector = JointCommandSelector(2)
+    context = selector.CreateDefaultContext()
+    selector.GetInputPort("diff_ik").FixValue(context, [1.0, 2.0])
+    selector.GetInputPort("joint_command").FixValue(context, [3.0, 4.0])
+    selector.GetInputPort("use_joint_command").FixValue(context, AbstractValue.Make(False))
+    np.testing.assert_array_equal(selector.GetOutputPort("position").Eval(context), [1, 2])
+    selector.GetInputPort("use_joint_command").FixValue(context, AbstractValue.Make(True))
+    np.testing.assert_array_equal(selector.GetOutputPort("position").Eval(context), [3, 4])
+
+
+@pytest.mark.slow
+def test_embedding_in_a_users_diagram():
+    """A user's own DiagramBuilder: the station, one system of theirs, add_rearrangement."""
+    scenario = load_scenario(ROOT / "scenarios" / "cutlery_ur3.yaml")
+    station = make_station(scenario)
+    builder = DiagramBuilder()
+    builder.AddSystem(station.diagram)
+    rearrangement = add_rearrangement(builder, station)
+    logger = builder.AddSystem(VectorLogSink(1))  # the user's own system
+    builder.Connect(rearrangement.source.GetOutputPort("capture_request"),
+                    logger.get_input_port())
+    simulator = Simulator(builder.Build())
+    rearrangement.initialize(simulator.get_mutable_context())
+    simulator.AdvanceTo(4.0)
+    context = simulator.get_context()
+    log = logger.FindLog(context)
+    assert log.data()[0, -1] >= 1  # the arms parked and the camera was asked to look
+    goal = rearrangement.imagination.GetOutputPort("goal").Eval(
+        rearrangement.imagination.GetMyContextFromRoot(context))
+    assert goal.valid and len(goal.slots) == 4
+
+
+@pytest.mark.slow
+def test_differential_ik_is_asked_for_no_motion_during_joint_transits():
+    """While a joint-space transit drives the arm, differential IK (its output unused) is set
+    to where the arm is, in the whole diagram: a target ahead of it makes Drake warn "stuck"."""
+    station, rearrangement, _, simulator = build_simulation(
+        load_scenario(ROOT / "scenarios" / "fruit_desk_tiago.yaml"))
+    context = simulator.get_mutable_context()
+    source_context = rearrangement.source.GetMyContextFromRoot(context)
+    plant_context = station.plant.GetMyContextFromRoot(context)
+    arm = rearrangement.arms["tiago"]
+    transit = 0
+    for t in np.arange(0.05, 1.5, 0.05):  # the first park is a joint transit
+        simulator.AdvanceTo(t)
+        if not rearrangement.source.GetOutputPort("tiago.use_joint_command").Eval(source_context):
+            continue
+        transit += 1
+        q = station.plant.GetPositions(plant_context, station.arms["tiago"].model)
+        desired = rearrangement.source.GetOutputPort("tiago.X_WG_desired").Eval(source_context)
+        assert desired.IsNearlyEqualTo(arm.grasp_pose(q), 1e-9)
+    assert transit >= 10
