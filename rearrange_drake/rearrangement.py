@@ -20,6 +20,7 @@ from rearrange_drake.execution.parking import park_candidates, table_hider
 from rearrange_drake.imagination.imagine import make_imaginer
 from rearrange_drake.motion.arm_model import ArmModel, make_arm_model
 from rearrange_drake.motion.reach import Reach
+from rearrange_drake.perception.fusion import FUSED_FRAMES
 from rearrange_drake.perception.observe import make_segmenter, scene_reader
 from rearrange_drake.planning.planner import palm_fits
 from rearrange_drake.rendering import LayoutRenderer
@@ -32,6 +33,7 @@ from rearrange_drake.systems.imagination import ImaginationSystem
 from rearrange_drake.systems.lfd_source import LfdTrajectorySource
 from rearrange_drake.systems.perception import PerceptionSystem
 from rearrange_drake.systems.planner import PlannerSystem
+from rearrange_drake.systems.sensor import FRAME_RATE
 from rearrange_drake.timing import StageTimer
 
 
@@ -63,7 +65,9 @@ def add_rearrangement(builder, station: Station, scenario=None,
     segmenter = make_segmenter(scenario.perception, station.label_classes())
     reach = Reach(arms.values())  # memoised IK, shared by imagination and the planner
 
-    perception = _add(builder, "perception", PerceptionSystem(camera, segmenter, timer=timer))
+    perception = _add(builder, "perception", PerceptionSystem(
+        camera, segmenter, timer=timer, frames=capture_frames(scenario),
+        frame_period=1.0 / FRAME_RATE))
     imagination = _add(builder, "imagination", _imagination_system(scenario, segmenter, reach,
                                                                    timer))
     ex = scenario.execution
@@ -77,6 +81,14 @@ def add_rearrangement(builder, station: Station, scenario=None,
     diff_ik = {name: _add_arm_command(builder, station, source, name, arm)
                for name, arm in arms.items()}
     return Rearrangement(perception, imagination, planner, source, diff_ik, arms, timer)
+
+
+def capture_frames(scenario) -> int:
+    """Frames a capture fuses: the scenario's perception.frames, or by default one from a
+    noise-free camera and perception.fusion.FUSED_FRAMES from a noisy one."""
+    if scenario.perception.frames:
+        return scenario.perception.frames
+    return 1 if scenario.camera.sensor_noise().is_none else FUSED_FRAMES
 
 
 def _add(builder, name: str, system):

@@ -41,8 +41,9 @@ class LayoutRenderer:
                 specs.append(ObjectSpec(label=label, xy=[0.0, 0.0], yaw_deg=0.0,
                                         name=f"{catalogue[label].model_name}_{k}"))
         self.instances = {label: [s.name for s in specs if s.label == label] for label in counts}
+        # Imagined scenes are drawn as the renderer draws them, whatever the camera's noise.
         self.station = make_station(Scenario(name="imagination", robots=[], objects=specs,
-                                             camera=camera or CameraSpec()))
+                                             camera=(camera or CameraSpec()).noise_free()))
         self.context = self.station.diagram.CreateDefaultContext()
         self.plant_context = self.station.plant.GetMyContextFromRoot(self.context)
         self.camera = self.station.camera_model()
@@ -82,7 +83,7 @@ def render_descriptors() -> dict[str, Descriptor]:
     samples: dict[str, list[Descriptor]] = {}
     for label in load_catalogue():
         for xy, yaw in (((0.0, 0.0), 0.0), ((0.25, 0.15), 90.0)):
-            scenario = Scenario(name="descriptor", robots=[],
+            scenario = Scenario(name="descriptor", robots=[], camera=CameraSpec().noise_free(),
                                 objects=[ObjectSpec(label=label, xy=list(xy), yaw_deg=yaw,
                                                     name="object")])
             station = make_station(scenario)

@@ -6,6 +6,7 @@ Every mistake in a scenario file is a `ScenarioError` whose message names the fi
 Note: no `from __future__ import annotations` here; `yaml_load_typed` reads real type objects.
 """
 
+import copy
 import dataclasses as dc
 import math
 import typing
@@ -18,6 +19,7 @@ from rearrange_drake.geometry import inside_rectangle, obb_corners, obbs_overlap
 from rearrange_drake.models import TABLE_SIZE, load_catalogue
 from rearrange_drake.robots import ARM_KINDS, arms_reaching
 from rearrange_drake.scene import DEFAULT_TOLERANCE
+from rearrange_drake.sensor_noise import PRESETS, SensorNoise
 
 
 class ScenarioError(ValueError):
@@ -52,16 +54,65 @@ class RandomObjects:
 
 
 @dc.dataclass
+class CameraNoiseSpec:
+    """The camera model between the renderer and perception (rearrange_drake/sensor_noise.py
+    cites every default). A preset, and any parameter set apart overriding it. In YAML,
+    `camera: {noise: kinect}` is short for `camera: {noise: {preset: kinect}}`."""
+    preset: str = "kinect"  # none | kinect (structured light) | d435 (active stereo)
+    axial_sigma: typing.Optional[float] = None  # m: axial sigma a at z0, sigma = a + b (z-z0)^2
+    axial_growth: typing.Optional[float] = None  # 1/m: b
+    axial_z0: typing.Optional[float] = None  # m: z0
+    lateral_sigma_px: typing.Optional[float] = None
+    inverse_depth_step: typing.Optional[float] = None  # 1/m: disparity quantisation, q z^2 steps
+    depth_unit: typing.Optional[float] = None  # m: the driver's depth resolution
+    baseline: typing.Optional[float] = None  # m to the projector / second camera (shadows)
+    dead_pixel_share: typing.Optional[float] = None
+    blur_sigma_px: typing.Optional[float] = None
+    gain_range: typing.Optional[float] = None  # exposure gain 1 +- this, once per run
+    white_balance_sigma: typing.Optional[float] = None
+    shot_noise: typing.Optional[float] = None  # DN of variance per DN of signal
+    read_noise: typing.Optional[float] = None  # DN
+    extrinsic_position_sigma: typing.Optional[float] = None  # m: camera pose error per axis
+    extrinsic_angle_sigma: typing.Optional[float] = None  # rad: and about a random axis
+
+
+@dc.dataclass
 class CameraSpec:
     width: int = 640
     height: int = 480
     fov_y_deg: float = 45.0
     height_above_table: float = 1.0  # the camera looks straight down at the table centre
+    noise: CameraNoiseSpec = dc.field(default_factory=CameraNoiseSpec)
+
+    def noise_free(self) -> "CameraSpec":
+        """The same camera with the renderer's images as its own (preset none)."""
+        return dc.replace(self, noise=CameraNoiseSpec(preset="none"))
+
+    def sensor_noise(self) -> SensorNoise:
+        """The camera model's parameters: the preset, overridden field by field."""
+        chosen = {f.name: getattr(self.noise, f.name) for f in dc.fields(SensorNoise)
+                  if getattr(self.noise, f.name) is not None}
+        return dc.replace(PRESETS[self.noise.preset], **chosen)
+
+
+@dc.dataclass
+class WorldSpec:
+    """How the simulated world differs from the robot's models, drawn per object (seeded by
+    the scenario's seed); the robot's own models keep the catalogue's nominal values. Zero
+    (empty) = the nominal world."""
+    friction: list[float] = dc.field(default_factory=list)  # [lo, hi]: each object's mu
+    mass_scale: float = 0.0  # each object's mass x (1 +- this), uniform
+    com_offset: float = 0.0  # m: its centre of mass moved by up to this per axis (z: half)
+    size_scale: float = 0.0  # its size x (1 +- this), uniform
+    table_height: float = 0.0  # m: the table top +- this
 
 
 @dc.dataclass
 class PerceptionSpec:
     backend: str = "geometric"  # geometric | ground_truth | yolo
+    # Frames fused per capture while the arms are parked (0: one for a noise-free camera,
+    # systems.perception.FUSED_FRAMES otherwise).
+    frames: int = 0
     weights: str = ""  # yolo: path of a YOLOv8-seg ONNX export (relative to the scenario file)
     confidence: float = 0.5  # yolo: minimum class score
 
@@ -114,6 +165,7 @@ class Scenario:
     objects: list[ObjectSpec] = dc.field(default_factory=list)
     random_objects: RandomObjects = dc.field(default_factory=RandomObjects)
     camera: CameraSpec = dc.field(default_factory=CameraSpec)
+    world: WorldSpec = dc.field(default_factory=WorldSpec)
     perception: PerceptionSpec = dc.field(default_factory=PerceptionSpec)
     imagination: ImaginationSpec = dc.field(default_factory=ImaginationSpec)
     execution: ExecutionSpec = dc.field(default_factory=ExecutionSpec)
@@ -143,14 +195,31 @@ def load_scenario(path, overrides: typing.Sequence[str] = ()) -> Scenario:
         raw = {}
     if not isinstance(raw, dict):
         raise ScenarioError(f"{path}: the top level must be a mapping of keys")
+    return scenario_from_dict(apply_overrides(raw, overrides, str(path)), source=str(path))
+
+
+def apply_overrides(raw: dict, overrides: typing.Sequence[str],
+                    source: str = "<scenario>") -> dict:
+    """A copy of raw scenario data with `key.sub[0]=value` overrides applied (as --set)."""
+    raw = copy.deepcopy(raw)
+    _expand_shorthands(raw)
     for item in overrides:
-        _apply_override(raw, item, path)
-    return scenario_from_dict(raw, source=str(path))
+        _apply_override(raw, item, source)
+        _expand_shorthands(raw)
+    return raw
+
+
+def _expand_shorthands(raw: dict) -> None:
+    """camera.noise: PRESET -> camera.noise: {preset: PRESET}."""
+    camera = raw.get("camera")
+    if isinstance(camera, dict) and isinstance(camera.get("noise"), str):
+        camera["noise"] = {"preset": camera["noise"]}
 
 
 def scenario_from_dict(raw: dict, source: str = "<scenario>") -> Scenario:
     from pydrake.common.yaml import yaml_load_typed
 
+    _expand_shorthands(raw)
     _check_against_schema(raw, Scenario, "", source)
     try:
         scenario = yaml_load_typed(schema=Scenario, data=yaml.safe_dump(raw))
@@ -216,6 +285,11 @@ def _check_against_schema(value, tp, path: str, source: str) -> None:
     """Walks raw YAML against the dataclass types, so errors name the offending key."""
     where = path or "<top level>"
     origin = typing.get_origin(tp)
+    if origin is typing.Union and type(None) in typing.get_args(tp):  # Optional[T]
+        if value is None:
+            return
+        (tp,) = [t for t in typing.get_args(tp) if t is not type(None)]
+        origin = typing.get_origin(tp)
     if dc.is_dataclass(tp):
         if not isinstance(value, dict):
             raise ScenarioError(f"{source}: {where}: expected a mapping, got {value!r}")
@@ -284,6 +358,8 @@ def validate(scenario: Scenario) -> None:
             raise ScenarioError(f"{src}: {key}: must be positive, got {value}")
     if scenario.camera.width < 16 or scenario.camera.height < 16:
         raise ScenarioError(f"{src}: camera: width and height must be at least 16 pixels")
+    _validate_camera_noise(scenario)
+    _validate_world(scenario)
     _validate_perception(scenario)
     _validate_imagination(scenario)
     ex = scenario.execution
@@ -318,6 +394,37 @@ def validate(scenario: Scenario) -> None:
     _place_random_objects(scenario, counts)
 
 
+def _validate_camera_noise(scenario: Scenario) -> None:
+    noise, src = scenario.camera.noise, scenario.source
+    if noise.preset not in PRESETS:
+        raise ScenarioError(f"{src}: camera.noise.preset: unknown preset {noise.preset!r} "
+                            f"(known: {', '.join(PRESETS)})")
+    for f in dc.fields(CameraNoiseSpec):
+        value = getattr(noise, f.name)
+        if f.name != "preset" and value is not None and not (math.isfinite(value)
+                                                               and value >= 0):
+            raise ScenarioError(f"{src}: camera.noise.{f.name}: must be a finite number >= 0, "
+                                f"got {value}")
+    if not scenario.camera.sensor_noise().dead_pixel_share < 1:
+        raise ScenarioError(f"{src}: camera.noise.dead_pixel_share: must be below 1")
+
+
+WORLD_LIMITS = {"mass_scale": 0.5, "com_offset": 0.02, "size_scale": 0.2, "table_height": 0.05}
+
+
+def _validate_world(scenario: Scenario) -> None:
+    world, src = scenario.world, scenario.source
+    if world.friction and not (len(world.friction) == 2 and all(
+            math.isfinite(v) for v in world.friction) and 0 < world.friction[0]
+            <= world.friction[1]):
+        raise ScenarioError(f"{src}: world.friction: expected [lo, hi] with 0 < lo <= hi, got "
+                            f"{world.friction}")
+    for name, limit in WORLD_LIMITS.items():
+        value = getattr(world, name)
+        if not (math.isfinite(value) and 0 <= value <= limit):
+            raise ScenarioError(f"{src}: world.{name}: must lie in [0, {limit}], got {value}")
+
+
 PERCEPTION_BACKENDS = ("geometric", "ground_truth", "yolo")
 
 
@@ -338,6 +445,8 @@ def _validate_perception(scenario: Scenario) -> None:
         spec.weights = str(path)
     if not 0.0 <= spec.confidence <= 1.0:
         raise ScenarioError(f"{src}: perception.confidence: must lie in [0, 1]")
+    if not 0 <= spec.frames <= 30:
+        raise ScenarioError(f"{src}: perception.frames: must lie in 0..30 (0: automatic)")
 
 
 IMAGINATION_BACKENDS = ("procedural", "diffusion")

@@ -147,6 +147,7 @@ class Move:
     buffer: bool  # a temporary spot that breaks a cycle; the object moves on later
     opening: float | None = None  # jaw opening at the pick (m), narrowed beside neighbours;
     # None: the class's default (motion.jaws.jaw_opening)
+    table_height: float | None = None  # m: the table top as observed; None: the nominal one
 
 
 @dc.dataclass(frozen=True)

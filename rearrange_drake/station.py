@@ -9,9 +9,15 @@ only ever talks to ports:
            <arm>.gripper_width       desired jaw opening (m)
   outputs  <arm>.state_estimated     [q, v] of the arm
            <arm>.gripper_state       [width, width rate] of the jaws
-           camera.color_image, camera.depth_image (32F, m), camera.label_image,
-           camera.pose               (RigidTransform X_WC)
+           camera.color_image, camera.depth_image (32F, m; 0 invalid), camera.label_image,
+           camera.pose               (RigidTransform X_WC, as the robot believes it)
+           camera.rendered_color_image  the renderer's colour image, before the sensor model
            plant.state, body_poses, query_object, contact_results
+
+The camera is the scenario's camera model (`camera.noise`, systems/sensor.py) over the
+renderer; with the `none` preset the renderer's images are the camera's. The world may differ
+from the catalogue (`world`: masses, centres of mass, sizes, frictions, the table's height;
+Station.truth records what was drawn), while everything the robot knows stays nominal.
 
 Each arm is position-controlled by the plant's implicit PD (SAP) with gravity feed-forward from
 `InverseDynamics` in gravity-compensation mode; each gripper by `SchunkWsgPositionController`.
@@ -22,6 +28,7 @@ import dataclasses as dc
 import math
 
 import numpy as np
+from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.geometry import (Cylinder, MakeRenderEngineVtk, Meshcat, MeshcatVisualizer,
                               MeshcatVisualizerParams, RenderEngineVtkParams, Rgba, Role,
                               SceneGraph)
@@ -38,11 +45,23 @@ from pydrake.systems.sensors import CameraConfig, RgbdSensor
 
 from rearrange_drake.models import TABLE_HEIGHT, TABLE_URL, load_catalogue
 from rearrange_drake.models.parsing import new_parser, read_package_file
+from rearrange_drake.models.variation import draw_variation, vary_sdf
 from rearrange_drake.robots import ARM_KINDS, GRIPPER, ArmKind
 from rearrange_drake.scenario import Scenario
 from rearrange_drake.scene import CameraModel
+from rearrange_drake.sensor_noise import run_draws
+from rearrange_drake.systems.sensor import SensorModel
 
 OBJECT_DROP_CLEARANCE = 5e-4  # objects start this far above the table, never inside it
+WORLD_STREAM = 0x3D7A1E  # the world's draws' stream key beside the scenario's seed
+
+
+@dc.dataclass(frozen=True)
+class WorldTruth:
+    """What the uncertain world drew (scenario key `world`): the table top's true height and
+    each object's variation (object name -> ObjectVariation)."""
+    table_height: float = TABLE_HEIGHT
+    variations: dict = dc.field(default_factory=dict)
 
 
 @dc.dataclass
@@ -66,9 +85,11 @@ class Station:
     objects: dict[str, ModelInstanceIndex]  # object name -> its model instance
     object_labels: dict[str, str]  # object name -> catalogue class
     camera: RgbdSensor
-    X_WC: RigidTransform  # camera pose
+    X_WC: RigidTransform  # camera pose, as calibrated (what the robot believes)
     meshcat: Meshcat | None
     visualizer: MeshcatVisualizer | None
+    truth: WorldTruth = dc.field(default_factory=WorldTruth)
+    X_WC_true: RigidTransform | None = None  # where the camera really is
 
     def object_body(self, name: str):
         return self.plant.GetBodyByName("body", self.objects[name])
@@ -113,15 +134,19 @@ def _rgba(r, g, b):
     return Rgba(r, g, b, 1.0)
 
 
-def add_world(plant: MultibodyPlant, scenario: Scenario) -> tuple[dict, dict, dict]:
-    """Adds table, arms, grippers and objects to a plant (not finalized).
+def add_world(plant: MultibodyPlant, scenario: Scenario) -> tuple[dict, dict, dict, WorldTruth]:
+    """Adds table, arms, grippers and objects to a plant (not finalized), the table and the
+    objects varied as the scenario's `world` asks (seeded by its seed).
 
-    Returns (arms, objects, labels) as in `Station`.
+    Returns (arms, objects, labels, truth) as in `Station`.
     """
     parser = new_parser(plant)
+    rng = np.random.default_rng([scenario.seed, WORLD_STREAM])
+    dz = scenario.world.table_height
+    table_height = TABLE_HEIGHT + (float(rng.uniform(-dz, dz)) if dz > 0 else 0.0)
     table = parser.AddModels(url=TABLE_URL)[0]
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("table_top", table),
-                     RigidTransform([0.0, 0.0, TABLE_HEIGHT]))
+                     RigidTransform([0.0, 0.0, table_height]))
     arms = {}
     for robot in scenario.robots:
         kind = ARM_KINDS[robot.kind]
@@ -151,19 +176,21 @@ def add_world(plant: MultibodyPlant, scenario: Scenario) -> tuple[dict, dict, di
                 f"{robot.name}_pedestal", np.array([0.3, 0.3, 0.32, 1.0]))
 
     catalogue = load_catalogue()
-    objects, labels = {}, {}
+    objects, labels, variations = {}, {}, {}
     for spec in scenario.objects:
         cls = catalogue[spec.label]
-        text = read_package_file(parser, cls.url).replace(
-            f'<model name="{cls.model_name}">', f'<model name="{spec.name}">', 1)
+        variation = draw_variation(scenario.world, rng)
+        text = vary_sdf(read_package_file(parser, cls.url).replace(
+            f'<model name="{cls.model_name}">', f'<model name="{spec.name}">', 1), variation)
         model = parser.AddModelsFromString(text, "sdf")[0]
         body = plant.GetBodyByName("body", model)
         X_WO = RigidTransform(RollPitchYaw(0, 0, math.radians(spec.yaw_deg)),
-                              [spec.xy[0], spec.xy[1], TABLE_HEIGHT + OBJECT_DROP_CLEARANCE])
+                              [spec.xy[0], spec.xy[1], table_height + OBJECT_DROP_CLEARANCE])
         plant.SetDefaultFloatingBaseBodyPose(body, X_WO)
         objects[spec.name] = model
         labels[spec.name] = spec.label
-    return arms, objects, labels
+        variations[spec.name] = variation
+    return arms, objects, labels, WorldTruth(table_height, variations)
 
 
 def _actuator_of(plant: MultibodyPlant, joint):
@@ -191,10 +218,10 @@ def make_station(scenario: Scenario, meshcat: Meshcat | None = None) -> Station:
                                         contact_model="hydroelastic_with_fallback")
     plant, scene_graph = AddMultibodyPlant(plant_config, builder)
     plant.set_name("plant")
-    arms, objects, labels = add_world(plant, scenario)
+    arms, objects, labels, truth = add_world(plant, scenario)
     plant.Finalize()
     _add_arm_drivers(builder, plant, arms, scenario.simulation.time_step)
-    camera, X_WC = _add_camera(builder, scene_graph, scenario)
+    camera, X_WC, X_WC_true = _add_camera(builder, scene_graph, scenario)
     _export_world_ports(builder, plant, scene_graph)
     visualizer = None
     if meshcat is not None:
@@ -204,7 +231,7 @@ def make_station(scenario: Scenario, meshcat: Meshcat | None = None) -> Station:
     diagram = builder.Build()
     diagram.set_name("station")
     return Station(diagram, plant, scene_graph, scenario, arms, objects, labels, camera, X_WC,
-                   meshcat, visualizer)
+                   meshcat, visualizer, truth, X_WC_true)
 
 
 def _add_arm_drivers(builder, plant: MultibodyPlant, arms: dict, dt: float) -> None:
@@ -252,19 +279,40 @@ def _add_gripper_driver(builder, plant: MultibodyPlant, arm: "Arm", dt: float) -
 
 
 def _add_camera(builder, scene_graph: SceneGraph, scenario: Scenario):
-    """The top-down RgbdSensor (VTK renderer) and its exported ports; (sensor, X_WC)."""
+    """The top-down RgbdSensor (VTK renderer) where the camera really is, the scenario's
+    camera model over it (systems/sensor.py; none for the `none` preset), and the exported
+    ports; (sensor, X_WC as calibrated, X_WC true)."""
     scene_graph.AddRenderer("vtk", MakeRenderEngineVtk(RenderEngineVtkParams()))
     color_camera, depth_camera = camera_config(scenario).MakeCameras()
+    noise = scenario.camera.sensor_noise()
     X_WC = camera_pose(scenario)
-    camera = builder.AddSystem(RgbdSensor(scene_graph.world_frame_id(), X_WC, color_camera,
+    draws = run_draws(noise, scenario.seed)
+    X_WC_true = X_WC
+    if noise.extrinsic_position_sigma > 0 or noise.extrinsic_angle_sigma > 0:
+        angle = float(np.linalg.norm(draws.rotation))
+        axis = draws.rotation / angle if angle > 0 else np.array([0.0, 0.0, 1.0])
+        X_WC_true = X_WC @ RigidTransform(AngleAxis(angle, axis), draws.translation)
+    camera = builder.AddSystem(RgbdSensor(scene_graph.world_frame_id(), X_WC_true, color_camera,
                                           depth_camera))
     camera.set_name("camera")
     builder.Connect(scene_graph.get_query_output_port(), camera.query_object_input_port())
-    builder.ExportOutput(camera.color_image_output_port(), "camera.color_image")
-    builder.ExportOutput(camera.depth_image_32F_output_port(), "camera.depth_image")
+    builder.ExportOutput(camera.color_image_output_port(), "camera.rendered_color_image")
     builder.ExportOutput(camera.label_image_output_port(), "camera.label_image")
-    builder.ExportOutput(camera.body_pose_in_world_output_port(), "camera.pose")
-    return camera, X_WC
+    if noise.is_none:
+        builder.ExportOutput(camera.color_image_output_port(), "camera.color_image")
+        builder.ExportOutput(camera.depth_image_32F_output_port(), "camera.depth_image")
+        builder.ExportOutput(camera.body_pose_in_world_output_port(), "camera.pose")
+        return camera, X_WC, X_WC_true
+    intrinsics = color_camera.core().intrinsics()
+    sensor = builder.AddSystem(SensorModel(noise, scenario.seed, intrinsics.focal_x(),
+                                           intrinsics.width(), intrinsics.height(), X_WC))
+    sensor.set_name("camera_model")
+    builder.Connect(camera.color_image_output_port(), sensor.GetInputPort("color_image"))
+    builder.Connect(camera.depth_image_32F_output_port(), sensor.GetInputPort("depth_image"))
+    for port in ("color_image", "depth_image"):
+        builder.ExportOutput(sensor.GetOutputPort(port), f"camera.{port}")
+    builder.ExportOutput(sensor.GetOutputPort("camera_pose"), "camera.pose")
+    return camera, X_WC, X_WC_true
 
 
 def _export_world_ports(builder, plant: MultibodyPlant, scene_graph: SceneGraph) -> None:

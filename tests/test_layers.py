@@ -8,7 +8,7 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "rearrange_drake"
 
-GROUND = {"scene", "geometry", "timing", "robots", "models"}
+GROUND = {"scene", "geometry", "timing", "robots", "models", "sensor_noise"}
 ALGORITHMS = {"perception", "imagination", "lfd", "motion", "planning", "execution"}
 # What each room may import of the package besides itself (rooms: a top-level module, or a
 # subpackage). Rooms not listed (run, report, rendering, rearrangement, bench, batch, cli,
@@ -19,8 +19,9 @@ ALLOWED = {
     "timing": set(),
     "robots": set(),
     "models": set(),
-    "scenario": {"models", "robots", "geometry", "scene"},
-    "station": {"scenario", "models", "robots", "scene", "geometry"},
+    "sensor_noise": set(),
+    "scenario": {"models", "robots", "geometry", "scene", "sensor_noise"},
+    "station": {"scenario", "models", "robots", "scene", "geometry", "sensor_noise"},
     "perception": GROUND,
     "imagination": GROUND,
     "lfd": GROUND,
@@ -29,6 +30,8 @@ ALLOWED = {
     "execution": GROUND | {"planning", "motion"},
     "systems": GROUND | ALGORITHMS,
 }
+# Single modules a room may import beyond its rooms: the station's camera model is a system.
+ALLOWED_MODULES = {"station": {"rearrange_drake.systems.sensor"}}
 # Imports of the package's own modules inside functions: only where they keep a command's
 # start-up short (the CLI builds every benchmark's parser).
 LAZY_OK = {"cli", "bench", "batch", "__main__"}
@@ -90,7 +93,8 @@ def test_imports_follow_the_layers(path):
         target = _room(name)
         if target == room:
             pass
-        elif room in ALLOWED and target not in ALLOWED[room]:
+        elif room in ALLOWED and target not in ALLOWED[room] and \
+                name not in ALLOWED_MODULES.get(room, ()):
             wrong.append(f"line {line}: {room} imports {name}")
         if lazy and room not in LAZY_OK:
             wrong.append(f"line {line}: {name} imported inside a function")

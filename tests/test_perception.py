@@ -12,7 +12,7 @@ from rearrange_drake.perception.features import detect_handle, direction_in_imag
 from rearrange_drake.perception.observe import observe
 from rearrange_drake.perception.segmenters import GeometricSegmenter, GroundTruthSegmenter
 from rearrange_drake.perception.table import PerceptionError, find_table
-from rearrange_drake.scenario import ObjectSpec, Scenario
+from rearrange_drake.scenario import CameraSpec, ObjectSpec, Scenario
 from rearrange_drake.station import make_station
 from rearrange_drake.systems.perception import PerceptionSystem
 
@@ -25,7 +25,8 @@ TABLE = [("fork", (-0.30, -0.15), 30.0), ("knife", (-0.12, -0.18), 100.0),
 def render(objects):
     specs = [ObjectSpec(label=l, xy=list(xy), yaw_deg=y, name=f"o{k}")
              for k, (l, xy, y) in enumerate(objects)]
-    station = make_station(Scenario(name="test", robots=[], objects=specs))
+    station = make_station(Scenario(name="test", robots=[], objects=specs,
+                                    camera=CameraSpec().noise_free()))
     context = station.diagram.CreateDefaultContext()
     port = lambda n: np.array(station.diagram.GetOutputPort(n).Eval(context).data)
     return (station, specs, port("camera.color_image"), port("camera.depth_image"),
@@ -197,3 +198,92 @@ def test_shipped_descriptors_match_a_fresh_render():
         assert abs(d.length - s.length) < 1e-3 and abs(d.width - s.width) < 1e-3, label
         assert abs(d.height - s.height) < 1e-3, label
         assert np.abs(d.as_array() - s.as_array()).sum() < 0.05, label
+
+
+def _noisy_station(specs, preset="kinect", seed=0):
+    from rearrange_drake.scenario import CameraNoiseSpec
+    return make_station(Scenario(name="noisy", seed=seed, robots=[], objects=specs,
+                                 camera=CameraSpec(noise=CameraNoiseSpec(preset=preset))))
+
+
+def _frames(station, n):
+    from rearrange_drake.systems.sensor import FRAME_RATE
+    context = station.diagram.CreateDefaultContext()
+    port = lambda name: np.array(station.diagram.GetOutputPort(name).Eval(context).data)
+    out = []
+    for k in range(n):
+        context.SetTime(k / FRAME_RATE)
+        out.append((port("camera.color_image"), port("camera.depth_image")[..., 0]))
+    return out
+
+
+def test_fusing_frames_lowers_the_noise_and_keeps_depth_edges():
+    from rearrange_drake.perception.fusion import FUSED_FRAMES, fuse
+    station = _noisy_station([ObjectSpec(label="cup", xy=[0.0, 0.0], yaw_deg=0.0, name="c")])
+    frames = _frames(station, FUSED_FRAMES)
+    clean = make_station(Scenario(name="clean", robots=[], objects=station.scenario.objects,
+                                  camera=CameraSpec().noise_free()))
+    truth = np.array(clean.diagram.GetOutputPort("camera.depth_image").Eval(
+        clean.diagram.CreateDefaultContext()).data)[..., 0]
+    table = np.zeros(truth.shape, bool)
+    table[40:120, 40:200] = True  # bare table, far from the cup
+    one = frames[0][1][table & (frames[0][1] > 0)] - truth[table & (frames[0][1] > 0)]
+    _, fused = fuse(frames)
+    many = fused[table] - truth[table]
+    assert np.std(many) < 0.6 * np.std(one)  # about 1 / sqrt(5) of a frame's noise
+    # Around the cup's rim each pixel keeps a depth the scene has within 2 px (the lateral
+    # jitter's reach), not one in between the rim and the table (a flying pixel).
+    with np.errstate(invalid="ignore"):  # the floor beyond the table: inf
+        rim = np.abs(truth - np.roll(truth, 1, axis=1)) > 0.02
+    nearest = np.min([np.abs(fused - np.roll(truth, (dv, du), axis=(0, 1)))
+                      for dv in range(-2, 3) for du in range(-2, 3)], axis=0)
+    assert np.mean(nearest[rim & np.isfinite(fused)] < 0.004) > 0.95
+
+
+def test_perception_under_a_kinect_finds_and_localises_every_object():
+    """Three of bench perception's tables through the kinect preset, fused as the closed
+    loop fuses them: everything found, classified, within 3 mm and 2 degrees (a class with
+    an axis)."""
+    from rearrange_drake.bench.perception import random_table
+    from rearrange_drake.perception.fusion import FUSED_FRAMES, fuse
+    rng = np.random.default_rng(3)
+    catalogue = load_catalogue()
+    for k in range(3):
+        specs = random_table(rng, catalogue, 5)
+        station = _noisy_station(specs, seed=k)
+        rgb, depth = fuse(_frames(station, FUSED_FRAMES))
+        obs = observe(rgb, depth, station.camera_model(), GeometricSegmenter())
+        assert sorted(obs.labels()) == sorted(s.label for s in specs), k
+        for spec in specs:
+            o = min(obs.objects, key=lambda o: math.dist(o.xy, spec.xy))
+            cls = catalogue[spec.label]
+            assert math.dist(o.xy, spec.xy) < 0.003, (k, spec.label)
+            if cls.symmetry != "full":
+                error = yaw_error(o.yaw, math.radians(spec.yaw_deg), cls.symmetry_period())
+                assert math.degrees(error) < 2.0, (k, spec.label)
+
+
+def test_perception_system_fuses_frames_a_frame_period_apart(frame):
+    from pydrake.systems.framework import DiagramBuilder
+    station = _noisy_station(frame[1])
+    builder = DiagramBuilder()
+    builder.AddSystem(station.diagram)
+    system = builder.AddSystem(PerceptionSystem(station.camera_model(), GeometricSegmenter(),
+                                                frames=3, frame_period=0.04))
+    for name in ("color_image", "depth_image", "label_image"):
+        builder.Connect(station.diagram.GetOutputPort(f"camera.{name}"),
+                        system.GetInputPort(name))
+    builder.Connect(station.diagram.GetOutputPort("camera.pose"),
+                    system.GetInputPort("camera_pose"))
+    builder.ExportInput(system.GetInputPort("capture_request"), "request")
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    diagram.GetInputPort("request").FixValue(context, [1.0])
+    system_context = system.GetMyContextFromRoot(context)
+    simulator = Simulator(diagram, context)
+    simulator.AdvanceTo(0.075)  # frames at 0 and 0.04: not yet
+    assert system.GetOutputPort("observation").Eval(system_context).capture_id == 0
+    simulator.AdvanceTo(0.095)  # the third at 0.08
+    obs = system.GetOutputPort("observation").Eval(system_context)
+    assert obs.capture_id == 1 and obs.time == pytest.approx(0.08)
+    assert len(obs.objects) == len(frame[1])

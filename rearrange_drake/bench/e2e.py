@@ -27,6 +27,9 @@ SETUPS = {  # the arm mounts of the shipped scenarios
 }
 SETUPS["both"] = SETUPS["ur3"] + SETUPS["tiago"]
 MAX_BUFFER_SEEDS = 20  # seeds scanned at most for a table that needs a buffer move
+# --randomize: the world the robot's nominal models must cope with (scenario key `world`).
+RANDOM_WORLD = {"friction": [0.5, 1.0], "mass_scale": 0.2, "com_offset": 0.005,
+                "size_scale": 0.03, "table_height": 0.01}
 TARGETS = {
     "within_tolerance_share": (">=", 1.0),
     "position_error_cm_mean": ("<=", 0.3), "position_error_cm_max": ("<=", 0.5),
@@ -47,6 +50,11 @@ def add_arguments(parser) -> None:
                         help="simulated seconds a run may take at most")
     parser.add_argument("--jobs", type=int, default=1, help="runs in parallel (processes)")
     parser.add_argument("--keep", default="", help="folder to keep each run's outputs in")
+    parser.add_argument("--noise", default="none",
+                        help="camera model preset of every case: none, kinect, d435")
+    parser.add_argument("--randomize", action="store_true",
+                        help="an uncertain world in every case (RANDOM_WORLD: masses, centres "
+                             "of mass, sizes, frictions, table height)")
 
 
 def random_table(setup: str, seed: int, duration: float) -> dict:
@@ -77,17 +85,21 @@ def first_plan_has_buffer(raw: dict) -> bool:
     return False
 
 
-def _tables(args) -> list[dict]:
+def _tables(args, overrides) -> list[dict]:
+    """(setup, raw scenario data) of each random table, the --set overrides applied."""
+    from rearrange_drake.scenario import apply_overrides
     setups = [s.strip() for s in args.setups.split(",") if s.strip()]
     for s in setups:
         if s not in SETUPS:
             raise BenchArgumentError(f"--setups: unknown arm setup {s!r} (ur3, tiago, both)")
+    table = lambda setup, seed: apply_overrides(random_table(setup, seed, args.duration),
+                                                overrides)
     tables = []
     for setup in setups:
-        drawn = [random_table(setup, args.seed + k, args.duration) for k in range(args.tables)]
+        drawn = [table(setup, args.seed + k) for k in range(args.tables)]
         if drawn and not any(first_plan_has_buffer(raw) for raw in drawn):
             for k in range(args.tables, args.tables + MAX_BUFFER_SEEDS):
-                raw = random_table(setup, args.seed + k, args.duration)
+                raw = table(setup, args.seed + k)
                 if first_plan_has_buffer(raw):
                     drawn[-1] = raw
                     break
@@ -95,14 +107,23 @@ def _tables(args) -> list[dict]:
     return tables
 
 
+def world_overrides(noise: str, randomize: bool) -> list[str]:
+    """--set items that give a case the camera model and world of --noise and --randomize."""
+    items = [f"camera.noise={noise}"]
+    if randomize:
+        items += [f"world.{key}={value}" for key, value in RANDOM_WORLD.items()]
+    return items
+
+
 def run_case(case: tuple) -> dict:
-    """One run: (kind, setup, scenario path or raw data, keep folder) -> its figures."""
+    """One run: (kind, setup, scenario path or raw data, keep folder, --set items) -> its
+    figures."""
     from rearrange_drake.run import run_scenario
     from rearrange_drake.scenario import load_scenario, scenario_from_dict
 
-    kind, setup, source, keep = case
+    kind, setup, source, keep, overrides = case
     if kind == "file":
-        scenario = load_scenario(source, ["outputs.replay=false"])
+        scenario = load_scenario(source, ["outputs.replay=false", *overrides])
     else:
         scenario = scenario_from_dict(source, f"<bench e2e {source['name']}>")
     with tempfile.TemporaryDirectory() as tmp:
@@ -160,15 +181,21 @@ def _summary(cases: list[dict]) -> dict:
 
 
 def run(args) -> dict:
+    from rearrange_drake.sensor_noise import PRESETS
+    if args.noise not in PRESETS:
+        raise BenchArgumentError(f"--noise: unknown preset {args.noise!r} "
+                                 f"(known: {', '.join(PRESETS)})")
+    overrides = world_overrides(args.noise, args.randomize)
     cases = []
     if args.scenarios:
         folder = Path(args.scenarios)
         if not folder.is_dir():
             raise BenchArgumentError(f"--scenarios {folder}: no such folder")
-        cases += [("file", "scenario", str(p), args.keep) for p in sorted(folder.glob("*.yaml"))]
+        cases += [("file", "scenario", str(p), args.keep, overrides)
+                  for p in sorted(folder.glob("*.yaml"))]
     if args.tables < 0 or args.jobs < 1:
         raise BenchArgumentError("--tables must be >= 0 and --jobs >= 1")
-    cases += [("table", setup, raw, args.keep) for setup, raw in _tables(args)]
+    cases += [("table", setup, raw, args.keep, ()) for setup, raw in _tables(args, overrides)]
     if args.jobs > 1:
         import multiprocessing
         with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:

@@ -40,7 +40,7 @@ def run(args) -> dict:
     from rearrange_drake.perception.segmenters import GeometricSegmenter
     from rearrange_drake.rendering import LayoutRenderer
     from rearrange_drake.robots import one_arm_reaches
-    from rearrange_drake.scenario import ImaginationSpec, Scenario, load_scenario
+    from rearrange_drake.scenario import CameraSpec, ImaginationSpec, Scenario, load_scenario
     from rearrange_drake.station import make_station
 
     catalogue = load_catalogue()
@@ -57,7 +57,8 @@ def run(args) -> dict:
     valid = 0
     for k in range(args.tables):
         specs = random_table(rng, catalogue, int(rng.integers(3, 9)))
-        station = make_station(Scenario(name=f"table{k}", robots=[], objects=specs))
+        station = make_station(Scenario(name=f"table{k}", robots=[], objects=specs,
+                                        camera=CameraSpec().noise_free()))
         context = station.diagram.CreateDefaultContext()
         port = lambda n: np.array(station.diagram.GetOutputPort(n).Eval(context).data)
         obs = observe(port("camera.color_image"), port("camera.depth_image"),

@@ -5,6 +5,13 @@ another until their footprints touch. No arm is in view. Truth is the plant's po
 renderer's label image. Detections are matched to objects by an optimal assignment on centroid
 distance (gated at 3 cm); yaw errors are taken modulo each class's symmetry; direction is right
 when the heading is within 90 degrees of the truth (the 180-degree ambiguity resolved).
+
+`--noise PRESET` puts the scenario camera model (sensor_noise.py: none, kinect, d435) between
+the renderer and perception, seeded per table; a capture then fuses `--frames` successive
+frames (0: as the closed loop does, perception.fusion.FUSED_FRAMES for a noisy camera, one
+for a noise-free one). ms_per_capture: everything perception spends on one capture (fusing
+the frames and perceiving the result); ms_per_frame: perceiving the fused frame alone. The
+camera model's own cost (the simulated camera's, not the robot's) is reported apart.
 """
 
 import math
@@ -13,7 +20,7 @@ import time
 
 import numpy as np
 
-from rearrange_drake.bench import result, target
+from rearrange_drake.bench import BenchArgumentError, result, target
 
 MATCH_GATE = 0.03  # m
 TOUCH_SHARE = 0.35
@@ -23,6 +30,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--tables", type=int, default=50)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--backend", default="geometric", choices=("geometric", "ground_truth"))
+    parser.add_argument("--noise", default="none", help="camera model preset: none, kinect, d435")
+    parser.add_argument("--frames", type=int, default=0,
+                        help="frames fused per capture (0: as the closed loop does)")
 
 
 def random_table(rng, catalogue, n_objects: int, max_tries: int = 400):
@@ -85,29 +95,51 @@ def _match(observed, truth):
 def run(args) -> dict:
     from rearrange_drake.geometry import yaw_error
     from rearrange_drake.models import load_catalogue
+    from rearrange_drake.perception.fusion import FUSED_FRAMES, fuse
     from rearrange_drake.perception.observe import observe
     from rearrange_drake.perception.segmenters import GeometricSegmenter, GroundTruthSegmenter
-    from rearrange_drake.scenario import Scenario
+    from rearrange_drake.scenario import CameraNoiseSpec, CameraSpec, Scenario
+    from rearrange_drake.sensor_noise import PRESETS
     from rearrange_drake.station import make_station
+    from rearrange_drake.systems.sensor import FRAME_RATE
 
+    if args.tables < 1:
+        raise BenchArgumentError(f"--tables: must be at least 1, got {args.tables}")
+    if args.noise not in PRESETS:
+        raise BenchArgumentError(f"--noise: unknown preset {args.noise!r} "
+                                 f"(known: {', '.join(PRESETS)})")
+    if not 0 <= args.frames <= 30:
+        raise BenchArgumentError(f"--frames: must lie in 0..30, got {args.frames}")
+    frames = args.frames or (1 if PRESETS[args.noise].is_none else FUSED_FRAMES)
+    camera_spec = CameraSpec(noise=CameraNoiseSpec(preset=args.noise))
     catalogue = load_catalogue()
     rng = np.random.default_rng(args.seed)
     geometric = GeometricSegmenter()
     cases = []
     n_truth = n_obs = n_match = n_class = 0
-    centroid_mm, yaw_deg, direction_ok, frame_ms = [], [], [], []
+    centroid_mm, yaw_deg, direction_ok, frame_ms, capture_ms, camera_ms = [], [], [], [], [], []
     for k in range(args.tables):
         specs = random_table(rng, catalogue, int(rng.integers(3, 9)))
-        station = make_station(Scenario(name=f"table{k}", robots=[], objects=specs))
+        station = make_station(Scenario(name=f"table{k}", seed=args.seed * 1000 + k,
+                                        robots=[], objects=specs, camera=camera_spec))
         context = station.diagram.CreateDefaultContext()
         port = lambda n: np.array(station.diagram.GetOutputPort(n).Eval(context).data)
-        rgb, depth, labels = port("camera.color_image"), port("camera.depth_image"), \
-            port("camera.label_image")
+        labels = port("camera.label_image")
+        shots = []
+        for f in range(frames):  # successive frames of the still table
+            context.SetTime(f / FRAME_RATE)
+            port("camera.rendered_color_image")  # rendered here, not inside the camera model's time
+            start = time.perf_counter()
+            shots.append((port("camera.color_image"), port("camera.depth_image")[..., 0]))
+            camera_ms.append((time.perf_counter() - start) * 1e3)
         segmenter = geometric if args.backend == "geometric" else \
             GroundTruthSegmenter(station.label_classes())
         start = time.perf_counter()
+        rgb, depth = fuse(shots)
+        fused = time.perf_counter()
         obs = observe(rgb, depth, station.camera_model(), segmenter, labels, keep_masks=False)
-        frame_ms.append((time.perf_counter() - start) * 1e3)
+        frame_ms.append((time.perf_counter() - fused) * 1e3)
+        capture_ms.append((time.perf_counter() - start) * 1e3)
         matches = _match(list(obs.objects), specs)
         n_truth += len(specs)
         n_obs += len(obs.objects)
@@ -129,6 +161,7 @@ def run(args) -> dict:
                                    o.yaw, true_yaw, cls.symmetry_period())), 3)})
         cases.append({"table": k, "objects": len(specs), "detected": len(obs.objects),
                       "matched": len(matches), "ms": round(frame_ms[-1], 2),
+                      "capture_ms": round(capture_ms[-1], 2),
                       "truth": [t.label for t in specs], "observed": obs.labels(),
                       "matches": per_object})
     pct = lambda v, q: float(np.percentile(v, q)) if v else float("nan")
@@ -142,17 +175,31 @@ def run(args) -> dict:
         "yaw_error_deg_p95": pct(yaw_deg, 95),
         "direction_accuracy": float(np.mean(direction_ok)) if direction_ok else float("nan"),
         "ms_per_frame_median": statistics.median(frame_ms),
+        "ms_per_capture_median": statistics.median(capture_ms),
+        "camera_model_ms_per_frame_median": statistics.median(camera_ms),
+        "frames_per_capture": frames,
         "objects": n_truth,
     }
-    targets = {
-        "precision": target(metrics["precision"], ">=", 0.98),
-        "recall": target(metrics["recall"], ">=", 0.98),
-        "class_accuracy": target(metrics["class_accuracy"], ">=", 0.98),
-        "centroid_error_mm_median": target(metrics["centroid_error_mm_median"], "<=", 2.0),
-        "centroid_error_mm_p95": target(metrics["centroid_error_mm_p95"], "<=", 5.0),
-        "yaw_error_deg_median": target(metrics["yaw_error_deg_median"], "<=", 1.0),
-        "yaw_error_deg_p95": target(metrics["yaw_error_deg_p95"], "<=", 3.0),
-        "direction_accuracy": target(metrics["direction_accuracy"], ">=", 0.97),
-        "ms_per_frame_median": target(metrics["ms_per_frame_median"], "<=", 50.0),
-    }
-    return result("perception", metrics, targets, cases)
+    return result("perception", metrics, targets_for(args.noise, metrics), cases)
+
+
+def targets_for(noise: str, m: dict) -> dict:
+    """Per camera model: `none` the figures perception met before the camera model existed,
+    kinect the same with precision and recall 0.99 (issue 15), d435 issue 15's looser recall,
+    yaw p95 and centroid p95; every model the time per frame and per capture."""
+    times = {"ms_per_frame_median": target(m["ms_per_frame_median"], "<=", 50.0),
+             "ms_per_capture_median": target(m["ms_per_capture_median"], "<=", 250.0)}
+    if noise == "d435":
+        return {"recall": target(m["recall"], ">=", 0.97),
+                "centroid_error_mm_p95": target(m["centroid_error_mm_p95"], "<=", 6.0),
+                "yaw_error_deg_p95": target(m["yaw_error_deg_p95"], "<=", 5.0), **times}
+    found = 0.99 if noise == "kinect" else 0.98
+    return {
+        "precision": target(m["precision"], ">=", found),
+        "recall": target(m["recall"], ">=", found),
+        "class_accuracy": target(m["class_accuracy"], ">=", 0.98),
+        "centroid_error_mm_median": target(m["centroid_error_mm_median"], "<=", 2.0),
+        "centroid_error_mm_p95": target(m["centroid_error_mm_p95"], "<=", 5.0),
+        "yaw_error_deg_median": target(m["yaw_error_deg_median"], "<=", 1.0),
+        "yaw_error_deg_p95": target(m["yaw_error_deg_p95"], "<=", 3.0),
+        "direction_accuracy": target(m["direction_accuracy"], ">=", 0.97), **times}

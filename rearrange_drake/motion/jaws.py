@@ -139,13 +139,15 @@ class MoveGeometry:
     carry: float
 
 
-def move_geometry(label: str, pick, place) -> MoveGeometry:
+def move_geometry(label: str, pick, place, table_height: float | None = None) -> MoveGeometry:
     """Where a move of a `label` object from pick to place ((x, y, yaw) each) takes the
-    fingertips."""
+    fingertips, over a table top at table_height (None: the nominal TABLE_HEIGHT; the
+    observed one, where the world's table is not the nominal one)."""
     cls = load_catalogue()[label]
     pick_xy = grasp_point_xy(cls, pick[:2], pick[2])
     place_xy = grasp_point_xy(cls, place[:2], place[2])
-    return MoveGeometry(pick_xy, place_xy, TABLE_HEIGHT + fingertip_height(cls),
+    top = TABLE_HEIGHT if table_height is None else table_height
+    return MoveGeometry(pick_xy, place_xy, top + fingertip_height(cls),
                         lfd_path(pick_xy, place_xy), carry_height(pick_xy, place_xy))
 
 

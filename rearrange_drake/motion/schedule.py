@@ -112,7 +112,7 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
     the first: IK finds each pose afresh, differential IK only moves along the Jacobian and can
     run a joint into its limit on a branch IK found
     (test_motion: test_a_move_differential_ik_cannot_follow_gets_another_jaw_plan)."""
-    g = move_geometry(move.label, move.pick, move.place)
+    g = move_geometry(move.label, move.pick, move.place, move.table_height)
     first = None
     plans = move_jaw_plans(move.label, move.pick, move.place, arm, q_seed, g)
     for jaws in itertools.islice(plans, MAX_ROLLOUTS):

@@ -75,7 +75,7 @@ def observe_object(mask: np.ndarray, rgb: np.ndarray, view: TableView, camera: C
     pts, h, rgb_pixels = view.pixels(mask, rgb)
     pts, h = pts.astype(np.float64), h.astype(np.float64)
     xy = pts[:, :2]
-    yaw, origin, _ = estimate_yaw(template, cls.symmetry, xy, h)
+    yaw, origin, _ = estimate_yaw(template, cls.symmetry, xy, h, noisy=view.noisy)
     if cls.symmetry == "full":
         # Round fruit: seen off-axis, a dome hides its far side below the equator, which biases
         # the box; its top is right above the centre whatever the view.

@@ -14,8 +14,15 @@ from rearrange_drake.scene import CameraModel
 
 MIN_HEIGHT = 0.0015  # m: cutlery tines stand 4 mm tall
 MAX_HEIGHT = 0.15  # m: taller things over the table (an arm passing) are not objects
-PLANE_BAND = 0.003  # m: table inliers lie this close to the plane
+PLANE_BAND = 0.003  # m: table inliers lie this close to the plane (PLANE_SIGMAS sigma if more)
+PLANE_SIGMAS = 3.0
 MIN_TABLE_SHARE = 0.15  # of the image's valid pixels
+# A noisy depth camera: the table's own height noise, measured on its inliers, sets how high a
+# pixel must stand to be an object. Below NOISE_FLOOR (a rendered frame) nothing changes.
+NOISE_FLOOR = 2e-4  # m
+SMOOTHING_KERNEL = 5  # px: median filter of the height map of a noisy frame
+STRONG_SIGMAS = 4.0  # a pixel this many sigma above the table seeds an object ...
+WEAK_SIGMAS = 2.0  # ... and its neighbours this high belong to it (hysteresis)
 
 
 class PerceptionError(ValueError):
@@ -30,6 +37,7 @@ class TableView:
     table_mask: np.ndarray  # (H, W) bool: the table's outline, objects included
     foreground: np.ndarray  # (H, W) bool: object pixels
     plane: np.ndarray  # (a, b, c): table z = a x + b y + c
+    noise: float = 0.0  # m: the table's height noise (robust sigma of its inliers' heights)
 
     def pixels(self, mask: np.ndarray, *images: np.ndarray):
         """World points, heights and the given images' values under a mask. Points are
@@ -47,6 +55,11 @@ class TableView:
     def points(self) -> np.ndarray:
         """Every pixel's world point (H, W, 3); for inspection, not for the hot path."""
         return pixel_rays(self.camera) * self.depth[..., None] + self.camera.X_WC[:3, 3]
+
+    @property
+    def noisy(self) -> bool:
+        """Whether the frame came from a noisy camera (the table's noise above NOISE_FLOOR)."""
+        return self.noise > NOISE_FLOOR
 
     def table_height_at(self, x: float, y: float) -> float:
         a, b, c = self.plane
@@ -125,10 +138,47 @@ def find_table(depth: np.ndarray, camera: CameraModel) -> TableView:
     a, b, c = plane
     height = d * (rz - np.float32(a) * rx - np.float32(b) * ry) + \
         np.float32(t[2] - a * t[0] - b * t[1] - c)
-    inliers = (valid & (np.abs(height) < PLANE_BAND)).astype(np.uint8)
+    sigma = _robust_sigma(height[band][::7])
+    inliers = (valid & (np.abs(height) < max(PLANE_BAND, PLANE_SIGMAS * sigma))).astype(np.uint8)
     table_mask = _outline(inliers)
-    foreground = table_mask & valid & (height > MIN_HEIGHT) & (height < MAX_HEIGHT)
-    return TableView(d, camera, height, table_mask, foreground, plane)
+    if sigma <= NOISE_FLOOR:
+        foreground = table_mask & valid & (height > MIN_HEIGHT) & (height < MAX_HEIGHT)
+        return TableView(d, camera, height, table_mask, foreground, plane, sigma)
+    height, foreground = _denoised(height, valid, table_mask, inliers.astype(bool), sigma)
+    return TableView(d, camera, height, table_mask, foreground, plane, sigma)
+
+
+def _robust_sigma(values: np.ndarray, clip: float = 3.0) -> float:
+    """The standard deviation of values near zero (within 5 mm), then of those within `clip`
+    of it (one pass of sigma clipping): the median absolute deviation would read a quantised
+    camera's heights, mostly on one step, as noise-free."""
+    values = values[np.isfinite(values)]
+    values = values[np.abs(values) < 0.005]
+    if len(values) < 10:
+        return 0.0
+    sigma = float(np.std(values))
+    kept = values[np.abs(values - values.mean()) <= clip * sigma]
+    return float(np.std(kept)) if len(kept) >= 10 else sigma
+
+
+def _denoised(height: np.ndarray, valid: np.ndarray, table_mask: np.ndarray,
+              inliers: np.ndarray, sigma_raw: float):
+    """A noisy frame's height map median-filtered (invalid pixels read as table), and its
+    objects by hysteresis: connected pixels WEAK_SIGMAS above the table (of the smoothed map's
+    own noise, and of the raw map's: the filter bleeds a tall object's height a pixel or two
+    onto the table) that hold at least one STRONG_SIGMAS above it, never lower than
+    MIN_HEIGHT."""
+    smooth = cv2.medianBlur(np.where(valid, height, 0.0).astype(np.float32), SMOOTHING_KERNEL)
+    smooth = np.where(valid, smooth, np.nan)
+    sigma = _robust_sigma(smooth[inliers][::7])
+    inside = table_mask & valid & (smooth < MAX_HEIGHT) & (height > MIN_HEIGHT)
+    weak = inside & (smooth > max(MIN_HEIGHT, WEAK_SIGMAS * sigma))
+    strong = weak & (smooth > max(MIN_HEIGHT, STRONG_SIGMAS * sigma))
+    n, labels = cv2.connectedComponents(weak.astype(np.uint8), connectivity=8)
+    seeded = np.zeros(n, bool)
+    seeded[np.unique(labels[strong])] = True
+    seeded[0] = False
+    return smooth, seeded[labels]
 
 
 def _outline(inliers: np.ndarray) -> np.ndarray:

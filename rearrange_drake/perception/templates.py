@@ -104,14 +104,42 @@ def fit_pose(template: Template, xy: np.ndarray, h: np.ndarray, yaw: float):
     centre, by the catalogue's convention); the cost is the mean height mismatch (m), with
     points outside the template counting their whole height.
     """
+    origin, residual = _residuals(template, xy, h, yaw)
+    return origin, float(np.mean(residual))
+
+
+def _residuals(template: Template, xy: np.ndarray, h: np.ndarray, yaw: float):
+    """fit_pose's origin, and each point's truncated height mismatch (m)."""
     local = xy @ rotation_2d(yaw)  # world -> object axes (rotation by -yaw)
     lo, hi = local.min(axis=0), local.max(axis=0)
     origin_local = (lo + hi) / 2 - np.asarray(template.box_centre)
     pts = local - origin_local
     residual = np.abs(template.height_at(pts[:, 0], pts[:, 1]) - h)
     # Truncated: a tall object's side walls, seen in perspective, must not outvote its top.
-    cost = float(np.mean(np.minimum(residual, RESIDUAL_CAP)))
-    return rotation_2d(yaw) @ origin_local, cost
+    return rotation_2d(yaw) @ origin_local, np.minimum(residual, RESIDUAL_CAP)
+
+
+REFINE_EVIDENCE = 4.0  # standard errors by which a noisy frame's refinement must win
+
+
+def _refinement_holds(template: Template, xy, h, axis_yaw: float, refined: float) -> bool:
+    """Whether the refined yaw explains the heights better than the principal axis's, by
+    more than REFINE_EVIDENCE standard errors of the points' paired mismatch differences: on
+    a noisy frame the height match is nearly flat near the truth, and its minimum wanders
+    farther than the axis does (test_perception: test_perception_under_a_kinect_...)."""
+    d = _residuals(template, xy, h, refined)[1] - _residuals(template, xy, h, axis_yaw)[1]
+    return float(np.mean(d)) < -REFINE_EVIDENCE * float(np.std(d)) / math.sqrt(len(d))
+
+
+AXIS_TOP_SHARE = 0.5  # the principal axis is taken from points this high of the object's top
+
+
+def _upper(xy: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """The points at least AXIS_TOP_SHARE of the top height up (all when fewer than half of
+    them are): a tall object's side walls, seen in perspective and smeared by a noisy camera,
+    tilt the axis of all its points."""
+    upper = xy[h >= AXIS_TOP_SHARE * float(np.max(h))]
+    return upper if len(upper) >= len(xy) / 2 else xy
 
 
 # Coarse-to-fine yaw refinement around the best candidate: (half range, step) in degrees.
@@ -119,11 +147,13 @@ REFINE_LEVELS = ((2.0, 1.0), (0.75, 0.25), (0.2, 0.05))
 ROUNDISH_LEVELS = ((6.0, 2.0),) + REFINE_LEVELS
 
 
-def estimate_yaw(template: Template, symmetry: str, xy: np.ndarray, h: np.ndarray):
+def estimate_yaw(template: Template, symmetry: str, xy: np.ndarray, h: np.ndarray,
+                 noisy: bool = False):
     """Heading of the object's +x axis from its points: their principal axis, turned by the
     class's own, the end chosen by matching the template's heights, then refined coarse to
-    fine (bounded). Round-ish footprints start from a whole-circle search instead. Returns
-    (yaw in [0, 2pi), origin xy, cost).
+    fine (bounded; from a noisy camera only where the refinement wins clearly,
+    _refinement_holds). Round-ish footprints start from a whole-circle search instead.
+    Returns (yaw in [0, 2pi), origin xy, cost).
 
     The search scores a fixed subsample of the points (with the extreme ones kept, since the
     bounding box needs them); the final pose is scored on all of them."""
@@ -136,7 +166,7 @@ def estimate_yaw(template: Template, symmetry: str, xy: np.ndarray, h: np.ndarra
         origin, cost = fit_pose(template, full_xy, full_h, 0.0)
         return 0.0, origin, cost
     roundish = symmetry == "none" and is_roundish(template)
-    base = principal_axis(xy) - template.rect_angle
+    base = principal_axis(_upper(full_xy, full_h)) - template.rect_angle
     candidates = [base] if symmetry != "none" else [base, base + math.pi]
     if roundish:
         candidates += list(np.radians(np.arange(0.0, 360.0, COARSE_STEP_DEG)))
@@ -145,12 +175,16 @@ def estimate_yaw(template: Template, symmetry: str, xy: np.ndarray, h: np.ndarra
         cost = fit_pose(template, xy, h, c)[1]
         if cost < best_cost:
             best_yaw, best_cost = c, cost
+    axis_yaw = best_yaw
     for half, step in (ROUNDISH_LEVELS if roundish else REFINE_LEVELS):
         centre = best_yaw
         for d in np.radians(np.arange(-half, half + 1e-9, step)):
             cost = fit_pose(template, xy, h, centre + d)[1]
             if cost < best_cost - 1e-12:
                 best_yaw, best_cost = centre + d, cost
+    if noisy and not roundish and not _refinement_holds(template, full_xy, full_h, axis_yaw,
+                                                         best_yaw):
+        best_yaw = axis_yaw
     origin, cost = fit_pose(template, full_xy, full_h, best_yaw)
     origin, cost = _robust_origin(template, full_xy, full_h, best_yaw, origin, cost)
     if roundish:
@@ -167,6 +201,7 @@ PROTRUSION_MARGIN = 0.008  # m beyond a round body's radius: points there stick 
 PROTRUSION_WINDOW = math.radians(45.0)  # around the height match's direction of it
 MIN_PROTRUSION_POINTS = 8
 TOP_FACE_BAND = 0.005  # m around the protruding part's top height
+PROTRUSION_BINS = 36  # angular histogram that finds which way the protrusion points
 
 
 @functools.cache
@@ -213,13 +248,23 @@ def round_body_yaw(template: Template, xy: np.ndarray, h: np.ndarray, yaw: float
         (np.linalg.norm(xy - centre, axis=1) <= body.size[0])
     if disc.sum() >= MIN_PROTRUSION_POINTS:
         centre = xy[disc].mean(axis=0)
+    d = xy - centre
+    candidates = d[(np.linalg.norm(d, axis=1) > reach) & (np.abs(h - top) <= TOP_FACE_BAND)]
+    if len(candidates) < MIN_PROTRUSION_POINTS:
+        return None
+    # Start from where most of them lie (an angular histogram's peak), not from the height
+    # match's yaw: a noisy frame's height match can be tens of degrees off
+    # (test_perception: test_perception_under_a_kinect_finds_and_localises_every_object).
+    angles = np.arctan2(candidates[:, 1], candidates[:, 0])
+    counts, edges = np.histogram(angles, bins=PROTRUSION_BINS, range=(-math.pi, math.pi))
+    peak = int(np.argmax(counts))
+    peak_angle = 0.5 * (edges[peak] + edges[peak + 1])
+    if abs(math.remainder(peak_angle - (yaw + own), 2 * math.pi)) > PROTRUSION_WINDOW:
+        yaw = peak_angle - own
     for _ in range(2):  # the window follows the yaw
-        d = xy - centre
         towards = yaw + own
-        off = np.abs(np.remainder(np.arctan2(d[:, 1], d[:, 0]) - towards + math.pi,
-                                  2 * math.pi) - math.pi)
-        far = d[(np.linalg.norm(d, axis=1) > reach) & (off <= PROTRUSION_WINDOW)
-                & (np.abs(h - top) <= TOP_FACE_BAND)]
+        off = np.abs(np.remainder(angles - towards + math.pi, 2 * math.pi) - math.pi)
+        far = candidates[off <= PROTRUSION_WINDOW]
         if len(far) < MIN_PROTRUSION_POINTS:
             return None
         yaw = math.atan2(*far.mean(axis=0)[::-1]) - own

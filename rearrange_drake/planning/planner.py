@@ -39,6 +39,8 @@ def make_plan(observation, goal, reach: Reach, tol: Tolerance = Tolerance()) -> 
     moves = interleave_arms(moves, lambda label: catalogue[label].footprint(),
                             defer=frozenset(int(name) for name in turned))  # two legs: last
     moves = _with_openings(moves, observation)
+    if math.isfinite(observation.table_height):  # grasps and set-downs where the table is
+        moves = [dc.replace(m, table_height=float(observation.table_height)) for m in moves]
     unmovable += cannot + stuck + order_unmovable + _empty_slots(goal)
     return Plan(tuple(moves), observation.capture_id, tuple(sorted(unmovable)))
 
