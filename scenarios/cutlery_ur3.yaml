@@ -10,5 +10,7 @@ objects:
   - {label: knife, xy: [0.06, -0.12], yaw_deg: 120}
   - {label: spoon, xy: [0.18, -0.24], yaw_deg: 250}
   - {label: fork, xy: [-0.05, -0.21], yaw_deg: 80}
+camera:
+  noise: kinect  # what a structured-light RGB-D camera reports (rearrange_drake/sensor_noise.py)
 simulation:
   duration: 120.0

@@ -12,5 +12,7 @@ objects:
   - {label: mouse, xy: [-0.10, -0.03], yaw_deg: 200}
   - {label: remote, xy: [0.17, 0.22], yaw_deg: 100}
   - {label: cup, xy: [-0.30, 0.25], yaw_deg: 60}
+camera:
+  noise: kinect  # what a structured-light RGB-D camera reports (rearrange_drake/sensor_noise.py)
 simulation:
   duration: 120.0

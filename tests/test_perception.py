@@ -242,12 +242,13 @@ def test_fusing_frames_lowers_the_noise_and_keeps_depth_edges():
 
 def test_perception_under_a_kinect_finds_and_localises_every_object():
     """Three of bench perception's tables through the kinect preset, fused as the closed
-    loop fuses them: everything found, classified, within 3 mm and 2 degrees (a class with
-    an axis)."""
+    loop fuses them: everything found and classified, within 3 mm, each heading within
+    3 degrees and their median within 1 (issue 15's p95 and median targets)."""
     from rearrange_drake.bench.perception import random_table
     from rearrange_drake.perception.fusion import FUSED_FRAMES, fuse
     rng = np.random.default_rng(3)
     catalogue = load_catalogue()
+    headings = []
     for k in range(3):
         specs = random_table(rng, catalogue, 5)
         station = _noisy_station(specs, seed=k)
@@ -260,7 +261,9 @@ def test_perception_under_a_kinect_finds_and_localises_every_object():
             assert math.dist(o.xy, spec.xy) < 0.003, (k, spec.label)
             if cls.symmetry != "full":
                 error = yaw_error(o.yaw, math.radians(spec.yaw_deg), cls.symmetry_period())
-                assert math.degrees(error) < 2.0, (k, spec.label)
+                assert math.degrees(error) < 3.0, (k, spec.label)
+                headings.append(math.degrees(error))
+    assert np.median(headings) < 1.0
 
 
 def test_perception_system_fuses_frames_a_frame_period_apart(frame):

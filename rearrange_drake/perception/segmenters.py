@@ -82,7 +82,7 @@ class GeometricSegmenter:
         lab = cv2.cvtColor(colour, cv2.COLOR_RGB2LAB).astype(np.float32)
         contrast = np.max([cv2.morphologyEx(lab[..., c], cv2.MORPH_GRADIENT, kernel)
                            for c in range(3)], axis=0) > COLOUR_STEP
-        interior = (crop & ~step & ~contrast).astype(np.uint8)
+        interior = (crop & ~step & ~contrast & ~_concave_cuts(crop)).astype(np.uint8)
         n, seeds, stats, _ = cv2.connectedComponentsWithStats(interior, connectivity=4)
         keep = [j for j in range(1, n) if stats[j, cv2.CC_STAT_AREA] >= MIN_AREA_PX]
         if len(keep) < 2:
@@ -168,6 +168,38 @@ class _RegionStats:
         height = max(s.height for s in stats if s.pixels >= 0.1 * max(t.pixels for t in stats))
         return Descriptor("", float(max(a, b)), float(min(a, b)), height,
                           (counts / max(counts.sum(), 1.0)).tolist())
+
+
+DEFECT_DEPTH_PX = 4.0  # a concavity of the outline this deep may be where two objects meet
+MAX_DEFECTS = 4  # the deepest ones, whose pairs are cut (at most 6 cuts)
+
+
+def _concave_cuts(mask: np.ndarray) -> np.ndarray:
+    """Lines joining the deepest concavities of a blob's outline: two objects pressed together
+    leave a notch on each side of where they meet, with no height or colour step between
+    them (two remotes of one colour). The lines only add cuts; the partition search still
+    keeps together what one class explains best."""
+    cuts = np.zeros(mask.shape, np.uint8)
+    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL,
+                                   cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return cuts.astype(bool)
+    contour = max(contours, key=len)
+    if len(contour) < 8:
+        return cuts.astype(bool)
+    hull = cv2.convexHull(contour, returnPoints=False)
+    try:
+        defects = cv2.convexityDefects(contour, hull)
+    except cv2.error:  # a self-touching outline
+        return cuts.astype(bool)
+    if defects is None:
+        return cuts.astype(bool)
+    deep = sorted((d for d in defects.reshape(-1, 4) if d[3] / 256.0 >= DEFECT_DEPTH_PX),
+                  key=lambda d: -d[3])[:MAX_DEFECTS]
+    points = [tuple(int(v) for v in contour[d[2], 0]) for d in deep]
+    for a, b in itertools.combinations(points, 2):
+        cv2.line(cuts, a, b, 1, thickness=1)
+    return cuts.astype(bool)
 
 
 def _connected_partitions(n: int, adjacent: set):
