@@ -1,124 +1,127 @@
-"""RunReport: what a run did, as JSON a person (or a script) can check."""
+"""RunReport: what a run did, as JSON a person (or a script) can check.
 
-import dataclasses as dc
+Every figure is SI (m, rad, s) with its unit in its key's name (`xyz_m`, `yaw_rad`,
+`t_start_s`); every yaw lies in (-pi, pi]; a figure that does not exist is null, never NaN.
+`report.schema.json` beside this module is the reference for every key, and each report the
+tests write is validated against it (tests/test_report.py).
+
+How a run ends (`ending.name`, ENDINGS) and what is left (per object `status` and `reason`)
+decide its exit status: EXIT_TIDY only when the loop ended on its own (`done`,
+`nothing_to_do`) and every reachable object is within tolerance in the plant, else
+EXIT_UNFINISHED.
+"""
+
+import importlib.metadata
 import json
 import math
 import os
+import platform
 from pathlib import Path
 
 import numpy as np
 from pydrake.math import RollPitchYaw
 
+import rearrange_drake
+from rearrange_drake.execution.state import Phase
 from rearrange_drake.geometry import yaw_error
 from rearrange_drake.imagination.matching import assign
 from rearrange_drake.models import load_catalogue
 
-REPORT_VERSION = 3  # 3: robots lose max_joint_error_from_home_rad (arms end parked, not home)
+REPORT_VERSION = 4  # 4: SI keys with units, one record per object, endings, tolerances
+SCHEMA_PATH = Path(__file__).with_name("report.schema.json")
+
+ENDINGS = {  # ending.name -> what it means
+    "done": "the loop ended with nothing left that an arm can move",
+    "nothing_to_do": "the first look found nothing to move",
+    "no_goal": "imagination found no valid tidy layout",
+    "max_rounds": "execution.max_rounds rounds were spent with moves still planned",
+    "time_limit": "simulation.max_duration ran out before the loop ended",
+}
+EXIT_TIDY = 0  # every reachable object within tolerance, the loop ended on its own
+EXIT_UNFINISHED = 3  # any other ending, or an object left out of tolerance
+# Per object: within_tolerance, or why not. out_of_reach objects do not count against a run.
+STATUSES = ("within_tolerance", "out_of_tolerance", "out_of_reach", "not_movable", "no_goal")
+
+R_POSE = 6  # decimals of metres and radians in the report (micrometres, microradians)
+
+
+def wrap_yaw(yaw: float) -> float:
+    """The yaw in (-pi, pi]."""
+    return math.pi - (math.pi - float(yaw)) % (2 * math.pi)
+
+
+def _r(value: float, digits: int = R_POSE) -> float:
+    return round(float(value), digits)
+
+
+def _xy(v) -> list:
+    return [_r(v[0]), _r(v[1])]
+
+
+def pose2(xy, yaw: float) -> dict:
+    """A pose on the table: {"xy_m", "yaw_rad"}."""
+    return {"xy_m": _xy(xy), "yaw_rad": _r(wrap_yaw(yaw))}
 
 
 def object_pose_record(station, plant_context, name: str) -> dict:
-    """World pose of an object from the plant: xyz (m) and yaw (rad, in [-pi, pi))."""
+    """World pose of an object from the plant: xyz (m), yaw (rad, in (-pi, pi]) and tilt (rad
+    from upright)."""
     X = station.plant.EvalBodyPoseInWorld(plant_context, station.object_body(name))
     rpy = RollPitchYaw(X.rotation())
-    return {"xyz": [round(float(v), 6) for v in X.translation()],
-            "yaw": round(float(rpy.yaw_angle()), 6),
-            "tilt": round(float(math.hypot(rpy.roll_angle(), rpy.pitch_angle())), 6)}
+    return {"xyz_m": [_r(v) for v in X.translation()],
+            "yaw_rad": _r(wrap_yaw(rpy.yaw_angle())),
+            "tilt_rad": _r(math.hypot(rpy.roll_angle(), rpy.pitch_angle()))}
 
 
-@dc.dataclass
-class RunReport:
-    scenario: str
-    source: str
-    seed: int
-    robots: list[dict]
-    objects: list[dict]
-    sim_time_s: float
-    wall_time_s: float
-    timings: dict[str, float]
-    files: list[str] = dc.field(default_factory=list)
-    observation: dict = dc.field(default_factory=dict)  # what perception saw at t = 0
-    execution: dict = dc.field(default_factory=dict)  # the goal, moves, rounds and errors
-
-    @classmethod
-    def from_run(cls, scenario, station, plant_context, initial_poses, sim_time, timings):
-        catalogue = load_catalogue()
-        robots = []
-        for arm in station.arms.values():
-            q = station.plant.GetPositions(plant_context, arm.model)
-            robots.append({"name": arm.name, "kind": arm.kind.kind,
-                           "base_xyz": [round(float(v), 6) for v in arm.X_WB.translation()],
-                           "home": [round(float(v), 6) for v in arm.home],
-                           "final_q": [round(float(v), 6) for v in q]})
-        objects = []
-        for name, label in station.object_labels.items():
-            objects.append({"name": name, "class": label,
-                            "symmetry": catalogue[label].symmetry,
-                            "initial": initial_poses[name],
-                            "final": object_pose_record(station, plant_context, name)})
-        return cls(scenario=scenario.name, source=scenario.source, seed=scenario.seed,
-                   robots=robots, objects=objects, sim_time_s=float(sim_time), wall_time_s=0.0,
-                   timings={k: round(v, 4) for k, v in timings.items()})
-
-    @property
-    def realtime_factor(self) -> float:
-        simulate = self.timings.get("simulate_s", 0.0)
-        return self.sim_time_s / simulate if simulate > 0 else float("nan")
-
-    def to_dict(self) -> dict:
-        data = {"version": REPORT_VERSION, **dc.asdict(self)}
-        data["realtime_factor"] = round(self.realtime_factor, 4)
-        data["wall_time_s"] = round(self.wall_time_s, 3)
-        return data
-
-    def write(self, path) -> None:
-        path = Path(path)
-        tmp = path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(self.to_dict(), indent=2) + "\n")
-        os.replace(tmp, path)
-
-    def summary(self, out_dir) -> str:
-        lines = [f"scenario {self.scenario}: {len(self.robots)} arm(s), "
-                 f"{len(self.objects)} object(s)",
-                 f"simulated {self.sim_time_s:.2f} s in {self.wall_time_s:.1f} s wall "
-                 f"(real-time factor {self.realtime_factor:.2f})"]
-        ex = self.execution
-        for r in self.robots:
-            moves = [m for m in (ex or {}).get("moves", []) if m["arm"] == r["name"]]
-            busy = sum(m["t_end"] - m["t_start"] for m in moves)
-            lines.append(f"  {r['name']} ({r['kind']}): {len(moves)} move(s), {busy:.1f} s "
-                         f"moving")
-        if ex:
-            lines.append(f"goal: {'imagined' if ex['goal_valid'] else 'none'}"
-                         + (f" ({ex['goal_reason']})" if ex['goal_reason'] else "")
-                         + f"; {len(ex['moves'])} move(s) in {ex['rounds']} round(s), "
-                           f"{ex['grasp_retries']} grasp retr(ies); {ex['end']}")
-            if ex["objects"]:
-                lines.append(f"within tolerance: {ex['within_tolerance']}/{len(ex['objects'])}; "
-                             f"position error mean {ex['position_error_cm_mean']:.2f} cm, "
-                             f"max {ex['position_error_cm_max']:.2f} cm; yaw error mean "
-                             f"{ex['yaw_error_rad_mean']:.4f} rad; bystanders moved at most "
-                             f"{ex['bystander_disturbance_mm_max']:.1f} mm; "
-                             f"{ex['collisions_total']} unplanned arm contact(s), pushing at "
-                             f"most {ex['collision_push_mm_max']:.1f} mm")
-        if self.observation:
-            seen = [o["class"] for o in self.observation["objects"]]
-            lines.append(f"perception ({self.observation['backend']}): {len(seen)} object(s) "
-                         f"seen" + (f": {', '.join(seen)}" if seen else "")
-                         + (f" -- {self.observation['error']}" if self.observation["error"]
-                            else ""))
-        lines.append("outputs: " + ", ".join(str(Path(out_dir) / f) for f in self.files))
-        return "\n".join(lines)
+def mean_or_none(values) -> float | None:
+    return float(np.mean(values)) if len(values) else None
 
 
-def _together(records) -> float:
-    """Simulated seconds during which moves of two different arms ran at once."""
-    total = 0.0
-    for i, a in enumerate(records):
-        for b in records[i + 1:]:
-            if a.arm != b.arm:
-                total += max(0.0, min(a.t_end, b.t_end) - max(a.t_start, b.t_start))
-    return total
+def max_or_none(values) -> float | None:
+    return float(np.max(values)) if len(values) else None
 
+
+def versions() -> dict:
+    """The versions a run was made with."""
+    try:
+        drake = importlib.metadata.version("drake")
+    except importlib.metadata.PackageNotFoundError:  # a Drake built from source
+        drake = None
+    return {"rearrange_drake": rearrange_drake.__version__, "drake": drake,
+            "python": platform.python_version(), "numpy": np.__version__}
+
+
+# ---------------------------------------------------------------- endings
+
+def ending_of(execution, goal, plan, last_observation) -> str:
+    """How the loop ended (a key of ENDINGS): it had not ended (time_limit), rounds ran out
+    with moves still planned (max_rounds), there was no layout for what it saw (no_goal), the
+    first plan was already empty (nothing_to_do), or a later one was (done)."""
+    if execution.phase is not Phase.DONE:
+        return "time_limit"
+    if plan.moves:
+        return "max_rounds"
+    if not goal.valid and last_observation is not None and last_observation.objects:
+        return "no_goal"
+    return "nothing_to_do" if execution.round == 0 else "done"
+
+
+def ending_reason(name: str, execution, goal, cap: float) -> str:
+    if name == "time_limit":
+        return (f"the {cap:g} s limit came in round {execution.round} "
+                f"({execution.phase.value}, {len(execution.records)} move(s) made)")
+    if name == "no_goal":
+        return goal.reason or ENDINGS[name]
+    if name == "nothing_to_do":
+        if not goal.valid:  # nothing was seen: imagination had nothing to imagine for
+            return f"the first look found {goal.reason or 'nothing on the table'}"
+        return "the first look found " + ("nothing that an arm can move" if execution.reason
+                                          == "nothing more can be moved" else
+                                          "every object within tolerance")
+    return execution.reason or ENDINGS[name]
+
+
+# ---------------------------------------------------------------- objects
 
 MOVE_MATCH = 0.03  # m: a move picked an object up from within this of it, or put it there
 
@@ -131,13 +134,131 @@ def _matches(pose, xy) -> bool:
 def _is_move_of(record, obj: dict) -> bool:
     """Whether a move record carried this object: it picked it up where the object stood at
     the start, or put it down where the object ended."""
-    return _matches(record.pick, obj["initial"]["xyz"]) or \
-        _matches(record.place, obj["final"]["xyz"])
+    return _matches(record.pick, obj["initial"]["xyz_m"]) or \
+        _matches(record.place, obj["final"]["xyz_m"])
+
+
+def object_records(objects, goal, execution, plan, last_observation, tolerance,
+                   ending: str) -> list[dict]:
+    """One record per object (objects: name, class, initial and final plant poses): its goal
+    slot (the imagined layout matched to where the objects ended), the final pose as last
+    observed, errors (yaw modulo the class's symmetry) and whether they are within
+    `tolerance` (the scenario's execution section), its status and why, how far it moved and
+    which arms moved it (bystander: no move did)."""
+    catalogue = load_catalogue()
+    finals = [(o["class"], o["final"]["xyz_m"][:2], o["final"]["yaw_rad"]) for o in objects]
+    match = assign(finals, [(s.label, s.xy, s.yaw) for s in goal.slots]) if goal.valid \
+        else [-1] * len(objects)
+    observed = [] if last_observation is None else list(last_observation.objects)
+    seen = assign(finals, [(o.label, o.xy, o.yaw) for o in observed]) if observed \
+        else [-1] * len(objects)
+    # The plan's object indices (unmovable, moves) are the last observation's when it was
+    # made from it.
+    current = last_observation is not None and plan.plan_id == last_observation.capture_id
+    unmovable = {k: why for k, _, why in plan.unmovable} if current else {}
+    rows = []
+    for o, j, k in zip(objects, match, seen):
+        period = catalogue[o["class"]].symmetry_period()
+        final = o["final"]
+        row = {"name": o["name"], "class": o["class"], "symmetry": catalogue[o["class"]].symmetry,
+               "initial": o["initial"], "goal": None, "final": final, "final_observed": None,
+               "position_error_m": None, "yaw_error_rad": None, "within_tolerance": False}
+        if k >= 0:
+            row["final_observed"] = pose2(observed[k].xy, observed[k].yaw)
+        if j >= 0:
+            s = goal.slots[j]
+            e_pos = math.hypot(final["xyz_m"][0] - s.xy[0], final["xyz_m"][1] - s.xy[1])
+            e_yaw = yaw_error(final["yaw_rad"], s.yaw, period)
+            row.update(goal=pose2(s.xy, s.yaw), position_error_m=_r(e_pos),
+                       yaw_error_rad=_r(e_yaw),
+                       within_tolerance=bool(e_pos <= tolerance.position_tolerance and
+                                             e_yaw <= tolerance.yaw_tolerance))
+        mine = [r for r in execution.records if r.label == o["class"] and _is_move_of(r, o)]
+        row["moved_m"] = _r(math.hypot(final["xyz_m"][0] - o["initial"]["xyz_m"][0],
+                                       final["xyz_m"][1] - o["initial"]["xyz_m"][1]))
+        row["arms"] = sorted({r.arm for r in mine})
+        row["moves"] = len(mine)
+        row["bystander"] = not mine
+        status, reason = _status(row, goal, unmovable.get(k), ending, execution, k, current,
+                                 observed[k] if k >= 0 else None, tolerance, period)
+        row.update(status=status, reason=reason, reachable=status != "out_of_reach")
+        rows.append(row)
+    return rows
+
+
+def _off(row) -> str:
+    return (f"{1000 * row['position_error_m']:.1f} mm and {row['yaw_error_rad']:.3f} rad "
+            f"from its goal")
+
+
+def _status(row, goal, why, ending, execution, k, current, seen, tolerance, period):
+    """(status, reason) of one object record: reason is None when it is within tolerance."""
+    if row["within_tolerance"]:
+        return "within_tolerance", None
+    if not goal.valid:
+        return "no_goal", ("time ran out before a goal was imagined" if ending == "time_limit"
+                           else goal.reason or "imagination found no valid tidy layout")
+    if why is not None and why.startswith("no arm reaches"):
+        return "out_of_reach", why
+    if row["goal"] is None:
+        return "no_goal", why or "no goal slot for it in the imagined scene"
+    if why is not None:
+        return "not_movable", why
+    if ending == "time_limit":
+        busy = {execution.records[b.record].object_index: b.arm for b in execution.busy
+                if b.record is not None}
+        queued = {m.object_index for m in execution.queue}
+        if current and k in busy:
+            return "out_of_tolerance", f"{_off(row)}: time ran out while {busy[k]} moved it"
+        if current and k in queued:
+            return "out_of_tolerance", f"{_off(row)}: time ran out before its move began"
+        return "out_of_tolerance", f"{_off(row)}: time ran out"
+    if ending == "max_rounds":
+        return "out_of_tolerance", f"{_off(row)} when the last round was spent"
+    if seen is None:
+        return "out_of_tolerance", f"{_off(row)}; the last look did not see it"
+    s_pos = math.hypot(seen.xy[0] - row["goal"]["xy_m"][0], seen.xy[1] - row["goal"]["xy_m"][1])
+    s_yaw = yaw_error(seen.yaw, row["goal"]["yaw_rad"], period)
+    if s_pos <= tolerance.position_tolerance and s_yaw <= tolerance.yaw_tolerance:
+        return "out_of_tolerance", (f"{_off(row)}; the last look saw it "
+                                    f"{1000 * s_pos:.1f} mm and {s_yaw:.3f} rad off, "
+                                    f"within tolerance")
+    return "out_of_tolerance", f"{_off(row)} after the last look"
+
+
+# ---------------------------------------------------------------- moves and contacts
+
+def _together(records) -> float:
+    """Simulated seconds during which moves of two different arms ran at once."""
+    total = 0.0
+    for i, a in enumerate(records):
+        for b in records[i + 1:]:
+            if a.arm != b.arm:
+                total += max(0.0, min(a.t_end, b.t_end) - max(a.t_start, b.t_start))
+    return total
+
+
+def move_records(records, objects) -> list[dict]:
+    """Every move, the object it carried named where a record of objects matches it."""
+    out = []
+    for r in records:
+        names = [o["name"] for o in objects if o["class"] == r.label and _is_move_of(r, o)]
+        out.append({"round": r.round, "object": names[0] if names else None, "class": r.label,
+                    "arm": r.arm, "buffer": r.buffer, "t_start_s": _r(r.t_start, 3),
+                    "t_end_s": _r(r.t_end, 3), "waited_s": _r(r.waited, 3),
+                    "grasped": r.grasped, "tracked": r.tracked,
+                    "pick": pose2(r.pick[:2], r.pick[2]) if len(r.pick) == 3 else None,
+                    "place": pose2(r.place[:2], r.place[2]) if len(r.place) == 3 else None})
+    return out
+
+
+EPISODE_GAP = 0.2  # s: samples of one pair further apart than this are separate contacts
+CONTACT_GRACE = 0.5  # s after a move ends in which its arm may still brush its object
 
 
 def collisions(touches, records, objects, edges=()) -> list[dict]:
     """Arm-object contacts that no move explains: per (arm, object), the first and last time,
-    the number of samples, and how far those contacts pushed the object (pushed_mm, the most
+    the number of samples, and how far those contacts pushed the object (pushed_m, the most
     of any one contact).
 
     Samples (t, arm, object, x, y) are grouped into episodes (consecutive samples of the same
@@ -164,20 +285,21 @@ def collisions(touches, records, objects, edges=()) -> list[dict]:
         hits = [e for e in runs if not _explained(e, arm, names[name], records)]
         if hits:
             pair = [(t, (x, y)) for t, a, n, x, y in edges if (a, n) == (arm, name)]
-            out.append({"arm": arm, "object": name, "t_first": hits[0]["t_first"],
-                        "t_last": hits[-1]["t_last"], "samples": sum(e["samples"] for e in hits),
-                        "pushed_mm": round(max(_pushed(e, pair) for e in hits), 2)})
+            out.append({"arm": arm, "object": name, "t_first_s": _r(hits[0]["t_first"], 3),
+                        "t_last_s": _r(hits[-1]["t_last"], 3),
+                        "samples": sum(e["samples"] for e in hits),
+                        "pushed_m": _r(max(_pushed(e, pair) for e in hits))})
     return out
 
 
 def _pushed(episode: dict, edges) -> float:
-    """mm the object moved over a contact episode: from the last edge at or before its first
+    """m the object moved over a contact episode: from the last edge at or before its first
     sample to the first edge at or after its last one (else its first and last samples)."""
     before = [xy for t, xy in edges if t <= episode["t_first"]]
     after = [xy for t, xy in edges if t >= episode["t_last"]]
     start = before[-1] if before else episode["xy"]
     end = after[0] if after else episode["xy_last"]
-    return 1000 * math.hypot(end[0] - start[0], end[1] - start[1])
+    return math.hypot(end[0] - start[0], end[1] - start[1])
 
 
 def _explained(episode: dict, arm: str, label: str, records) -> bool:
@@ -186,84 +308,207 @@ def _explained(episode: dict, arm: str, label: str, records) -> bool:
                and (_matches(r.pick, xy) or _matches(r.place, xy)) for r in records)
 
 
-EPISODE_GAP = 0.2  # s: samples of one pair further apart than this are separate contacts
-CONTACT_GRACE = 0.5  # s after a move ends in which its arm may still brush its object
+# ---------------------------------------------------------------- sections
+
+def capture_record(obs) -> dict:
+    """What one look of the camera saw (a SceneObservation)."""
+    return {"capture_id": int(obs.capture_id), "t_s": _r(obs.time, 3), "error": obs.error or None,
+            "table_height_m": _r(obs.table_height),
+            "objects": [{"class": o.label, **pose2(o.xy, o.yaw),
+                         "size_m": _xy(o.size), "height_m": _r(o.height),
+                         "has_handle": bool(o.has_handle), "direction": o.direction,
+                         "grasp_xy_m": _xy(o.grasp_xy), "grasp_z_m": _r(o.z),
+                         "score": _r(o.score, 4)} for o in obs.objects]}
 
 
-def execution_record(report: RunReport, scenario, goal, plan, execution, last_observation,
-                     touches=(), edges=()) -> dict:
-    """Per object: its goal slot (the imagined layout, matched to where objects ended), final
-    pose from the plant and as last observed, errors (yaw modulo symmetry), tolerance; and the
-    moves, rounds, retries, what could not be moved, and how far bystanders were pushed."""
-    rows, pos, yaw = object_rows(report.objects, goal, execution.records, last_observation,
-                                 scenario.execution)
-    bystanders = [r["moved_m"] for r in rows if r["bystander"]]  # objects no move picked up
-    hits = collisions(touches, execution.records, rows, edges)
+def goal_record(goal) -> dict:
+    return {"valid": bool(goal.valid), "reason": goal.reason or None,
+            "prompt": goal.prompt or None,
+            "tidiness": _r(goal.tidiness, 4) if goal.valid else None,
+            "slots": [{"class": s.label, **pose2(s.xy, s.yaw)} for s in goal.slots],
+            "candidates": [{"index": c.index, "category": c.category, "extra": c.extra,
+                            "seen": list(c.seen), "tidiness": _r(c.tidiness, 4),
+                            "reachable": bool(c.reachable)} for c in goal.candidates]}
+
+
+def execution_record(execution, plan, objects, touches=(), edges=(),
+                     last_observation=None) -> dict:
+    """The moves, rounds, retries, skipped moves, what the last plan could not move, and the
+    arm contacts no move explains."""
+    observed = [] if last_observation is None else list(last_observation.objects)
+    current = last_observation is not None and plan.plan_id == last_observation.capture_id
+    finals = [(o["class"], o["final"]["xyz_m"][:2], o["final"]["yaw_rad"]) for o in objects]
+    seen = assign(finals, [(o.label, o.xy, o.yaw) for o in observed]) if observed \
+        else [-1] * len(objects)
+    name_of = {k: o["name"] for o, k in zip(objects, seen) if k >= 0} if current else {}
+    hits = collisions(touches, execution.records, objects, edges)
     return {
-        "goal_valid": goal.valid, "goal_reason": goal.reason, "prompt": goal.prompt,
-        "tidiness": round(goal.tidiness, 4),
-        "candidates": [dc.asdict(c) for c in goal.candidates],
         "rounds": execution.round, "grasp_retries": execution.retries,
-        "arms_together_s": round(_together(execution.records), 3),
-        "end": execution.reason or execution.phase.value,
-        "moves": [{"round": r.round, "class": r.label, "arm": r.arm, "buffer": r.buffer,
-                   "t_start": round(r.t_start, 3), "t_end": round(r.t_end, 3),
-                   "waited_s": round(r.waited, 3), "grasped": r.grasped,
-                   "tracked": r.tracked}
-                  for r in execution.records],
-        "skipped": [{"round": r, "object_index": i, "class": label, "arm": arm}
-                    for r, i, label, arm in execution.skipped],
-        "unmovable": [{"object_index": i, "class": label, "why": why}
+        "arms_together_s": _r(_together(execution.records), 3),
+        "loop_end": execution.reason or None,
+        "moves": move_records(execution.records, objects),
+        "skipped": [{"round": r, "class": label, "arm": arm} for r, _, label, arm in
+                    execution.skipped],
+        "unmovable": [{"object": name_of.get(i), "class": label, "why": why}
                       for i, label, why in plan.unmovable],
-        "objects": rows,
-        "within_tolerance": sum(r["within_tolerance"] for r in rows),
-        "position_error_cm_mean": 100 * float(np.mean(pos)) if pos else float("nan"),
-        "position_error_cm_max": 100 * float(np.max(pos)) if pos else float("nan"),
-        "yaw_error_rad_mean": float(np.mean(yaw)) if yaw else float("nan"),
-        "yaw_error_rad_max": float(np.max(yaw)) if yaw else float("nan"),
-        "bystander_disturbance_mm_max": 1000 * max(bystanders) if bystanders else 0.0,
         "collisions": hits,
-        "collisions_total": len(hits),
-        "collision_push_mm_max": max((h["pushed_mm"] for h in hits), default=0.0),
         "arm_contact_samples": len(touches),  # every (t, arm, object) contact sampled
     }
 
 
-def object_rows(objects, goal, records, last_observation, tolerance) -> tuple[list, list, list]:
-    """One row per object of report.objects: initial and final poses, its goal slot (the
-    layout matched to where the objects ended), the final pose as last observed, errors and
-    whether they are within `tolerance` (the scenario's execution section), how far it moved,
-    which arms moved it; bystander: no move picked it up. With the rows, the position (m) and
-    yaw (rad) errors of the objects that have a goal, unrounded."""
-    catalogue = load_catalogue()
-    finals = [(o["class"], o["final"]["xyz"][:2], o["final"]["yaw"]) for o in objects]
-    slots = [(s.label, s.xy, s.yaw) for s in goal.slots]
-    match = assign(finals, slots) if goal.valid else [-1] * len(objects)
-    observed = [(o.label, o.xy, o.yaw) for o in last_observation.objects]
-    seen = assign(finals, observed) if observed else [-1] * len(objects)
-    rows, pos, yaw = [], [], []
-    for o, j, k in zip(objects, match, seen):
-        row = {"name": o["name"], "class": o["class"], "initial": o["initial"],
-               "final": o["final"], "goal": None, "within_tolerance": False}
-        if k >= 0:
-            ob = last_observation.objects[k]
-            row["final_observed"] = {"xy": [round(ob.xy[0], 5), round(ob.xy[1], 5)],
-                                     "yaw": round(ob.yaw, 5)}
-        if j >= 0:
-            s = goal.slots[j]
-            e_pos = math.hypot(o["final"]["xyz"][0] - s.xy[0], o["final"]["xyz"][1] - s.xy[1])
-            e_yaw = yaw_error(o["final"]["yaw"], s.yaw, catalogue[o["class"]].symmetry_period())
-            row.update(goal={"xy": [round(s.xy[0], 5), round(s.xy[1], 5)], "yaw": round(s.yaw, 5)},
-                       position_error_m=round(e_pos, 5), yaw_error_rad=round(e_yaw, 5),
-                       within_tolerance=bool(e_pos <= tolerance.position_tolerance and
-                                             e_yaw <= tolerance.yaw_tolerance))
-            pos.append(e_pos)
-            yaw.append(e_yaw)
-        moved = math.hypot(o["final"]["xyz"][0] - o["initial"]["xyz"][0],
-                           o["final"]["xyz"][1] - o["initial"]["xyz"][1])
-        row["moved_m"] = round(moved, 5)
-        mine = [r for r in records if r.label == o["class"] and _is_move_of(r, o)]
-        row["arms"] = sorted({r.arm for r in mine})
-        row["bystander"] = not mine
-        rows.append(row)
-    return rows, pos, yaw
+def totals_record(rows, execution_section) -> dict:
+    with_goal = [r for r in rows if r["position_error_m"] is not None]
+    bystanders = [r["moved_m"] for r in rows if r["bystander"]]  # objects no move picked up
+    hits = execution_section["collisions"]
+    return {
+        "objects": len(rows), "reachable": sum(r["reachable"] for r in rows),
+        "within_tolerance": sum(r["within_tolerance"] for r in rows),
+        "position_error_m_mean": mean_or_none([r["position_error_m"] for r in with_goal]),
+        "position_error_m_max": max_or_none([r["position_error_m"] for r in with_goal]),
+        "yaw_error_rad_mean": mean_or_none([r["yaw_error_rad"] for r in with_goal]),
+        "yaw_error_rad_max": max_or_none([r["yaw_error_rad"] for r in with_goal]),
+        "bystander_disturbance_m_max": max_or_none(bystanders),
+        "collisions": len(hits),
+        "collision_push_m_max": max_or_none([h["pushed_m"] for h in hits]),
+    }
+
+
+def exit_status(ending: str, rows) -> int:
+    ended = ending in ("done", "nothing_to_do")
+    tidy = all(r["within_tolerance"] for r in rows if r["reachable"])
+    return EXIT_TIDY if ended and tidy else EXIT_UNFINISHED
+
+
+def robot_records(station, plant_context) -> list[dict]:
+    out = []
+    for arm in station.arms.values():
+        q = station.plant.GetPositions(plant_context, arm.model)
+        joints = []
+        for k, name in enumerate(arm.kind.joints):
+            joint = station.plant.GetJointByName(name, arm.model)
+            unit = "m" if joint.type_name() == "prismatic" else "rad"
+            joints.append({"name": name, "unit": unit, "home": _r(arm.home[k]),
+                           "final": _r(q[k])})
+        out.append({"name": arm.name, "kind": arm.kind.kind,
+                    "base_xyz_m": [_r(v) for v in arm.X_WB.translation()],
+                    "base_yaw_rad": _r(wrap_yaw(RollPitchYaw(arm.X_WB.rotation()).yaw_angle())),
+                    "joints": joints})
+    return out
+
+
+# ---------------------------------------------------------------- the report
+
+class RunReport:
+    """A run's report: the JSON document of report.schema.json (`data`), with the figures
+    callers use most as properties."""
+
+    def __init__(self, data: dict):
+        self.data = data
+
+    @property
+    def sim_time_s(self) -> float:
+        return self.data["simulation"]["simulated_s"]
+
+    @property
+    def realtime_factor(self) -> float | None:
+        return self.data["simulation"]["realtime_factor"]
+
+    @property
+    def ending(self) -> str:
+        return self.data["ending"]["name"]
+
+    @property
+    def exit_status(self) -> int:
+        return self.data["ending"]["exit_status"]
+
+    @property
+    def objects(self) -> list[dict]:
+        return self.data["objects"]
+
+    @property
+    def totals(self) -> dict:
+        return self.data["totals"]
+
+    @property
+    def execution(self) -> dict:
+        return self.data["execution"]
+
+    @property
+    def timings(self) -> dict:
+        return self.data["timings"]
+
+    @property
+    def files(self) -> list[str]:
+        return self.data["files"]
+
+    def to_dict(self) -> dict:
+        return self.data
+
+    def to_json(self) -> str:
+        # allow_nan=False: NaN is not JSON (test_report: test_reports_are_strict_json)
+        return json.dumps(self.data, indent=2, allow_nan=False) + "\n"
+
+    def write(self, path) -> None:
+        path = Path(path)
+        tmp = path.with_suffix(".json.tmp")
+        tmp.write_text(self.to_json())
+        os.replace(tmp, path)
+
+    def summary(self, out_dir) -> str:
+        d = self.data
+        sim, ending, tot = d["simulation"], d["ending"], d["totals"]
+        cap = f"{sim['max_duration_s']:g} s" + (" (automatic)" if sim["max_duration_automatic"]
+                                                else "")
+        rtf = sim["realtime_factor"]
+        lines = [f"scenario {d['scenario']['name']}: {len(d['robots'])} arm(s), "
+                 f"{tot['objects']} object(s)",
+                 f"simulated {sim['simulated_s']:.2f} s of at most {cap} in "
+                 f"{d['wall_time_s']:.1f} s wall"
+                 + (f" (real-time factor {rtf:.2f})" if rtf is not None else "")]
+        ex = d["execution"]
+        for r in d["robots"]:
+            moves = [m for m in ex["moves"] if m["arm"] == r["name"]]
+            busy = sum(m["t_end_s"] - m["t_start_s"] for m in moves)
+            lines.append(f"  {r['name']} ({r['kind']}): {len(moves)} move(s), {busy:.1f} s "
+                         f"moving")
+        goal = d["goal"]
+        lines.append(f"goal: {'imagined' if goal['valid'] else 'none'}"
+                     + (f" ({goal['reason']})" if goal["reason"] else "")
+                     + f"; {len(ex['moves'])} move(s) in {ex['rounds']} round(s), "
+                       f"{ex['grasp_retries']} grasp retr(ies)")
+        captures = d["perception"]["captures"]
+        if captures:
+            first = captures[0]
+            seen = [o["class"] for o in first["objects"]]
+            lines.append(f"perception ({d['perception']['backend']}), first look at "
+                         f"t = {first['t_s']:.1f} s with the arms parked: {len(seen)} of "
+                         f"{tot['objects']} object(s) seen"
+                         + (f": {', '.join(seen)}" if seen else "")
+                         + (f" -- {first['error']}" if first["error"] else ""))
+        else:
+            lines.append(f"perception ({d['perception']['backend']}): the run ended before "
+                         f"its first look")
+        if tot["objects"]:
+            mm = lambda v: "-" if v is None else f"{1000 * v:.1f} mm"
+            rad = lambda v: "-" if v is None else f"{v:.4f} rad"
+            tol = d["tolerances"]
+            lines.append(f"within tolerance ({1000 * tol['position_m']:g} mm, "
+                         f"{tol['yaw_rad']:g} rad): {tot['within_tolerance']} of "
+                         f"{tot['objects']} ({tot['reachable']} reachable); position error "
+                         f"mean {mm(tot['position_error_m_mean'])}, max "
+                         f"{mm(tot['position_error_m_max'])}; yaw error mean "
+                         f"{rad(tot['yaw_error_rad_mean'])}, max {rad(tot['yaw_error_rad_max'])}")
+            by = tot["bystander_disturbance_m_max"]
+            push = tot["collision_push_m_max"]
+            lines.append(("no bystanders (every object was moved)" if by is None else
+                          f"bystanders moved at most {mm(by)}") + f"; {tot['collisions']} "
+                         f"unplanned arm contact(s)" + ("" if push is None else
+                                                        f", pushing at most {mm(push)}"))
+        for o in d["objects"]:
+            if o["status"] != "within_tolerance":
+                lines.append(f"  left: {o['name']} ({o['status'].replace('_', ' ')}): "
+                             f"{o['reason']}")
+        lines.append(f"ended: {ending['name']} -- {ending['reason']}; exit status "
+                     f"{ending['exit_status']}")
+        lines.append("outputs: " + ", ".join(str(Path(out_dir) / f) for f in d["files"]))
+        return "\n".join(lines)

@@ -97,8 +97,26 @@ class ExecutionSpec:
 @dc.dataclass
 class SimulationSpec:
     time_step: float = 1e-3
-    duration: float = 2.0  # simulated seconds
+    # A run lasts until the loop is done (every reachable object within tolerance, nothing more
+    # to move, or max_rounds spent) and at most this many simulated seconds (ending
+    # `time_limit`); 0: automatic, max_duration_for(count of objects).
+    max_duration: float = 0.0
     publish_period: float = 0.02  # Meshcat recording period (s)
+
+
+# The automatic cap: a move takes the robot 12-20 simulated seconds, parking and looking a few
+# more, and a correction round may follow; the shipped scenarios end well inside it
+# (test_end_to_end: test_cutlery_is_tidied_within_tolerance runs under it).
+AUTO_DURATION_BASE = 30.0  # s: park, look, imagine and plan; park and look again at the end
+AUTO_DURATION_PER_OBJECT = 30.0  # s per object on the table
+
+
+def max_duration_for(simulation: SimulationSpec, n_objects: int) -> float:
+    """The simulated seconds a run may take: simulation.max_duration, or when it is 0 the
+    automatic cap AUTO_DURATION_BASE + AUTO_DURATION_PER_OBJECT per object."""
+    if simulation.max_duration > 0:
+        return simulation.max_duration
+    return AUTO_DURATION_BASE + AUTO_DURATION_PER_OBJECT * n_objects
 
 
 @dc.dataclass
@@ -275,8 +293,10 @@ def validate(scenario: Scenario) -> None:
         n = len(ARM_KINDS[robot.kind].joints)
         if robot.home and len(robot.home) != n:
             raise ScenarioError(f"{src}: {key}.home: expected {n} joint positions")
+    if not scenario.simulation.max_duration >= 0:
+        raise ScenarioError(f"{src}: simulation.max_duration: must be 0 (automatic, from the "
+                            f"number of objects) or positive, got {scenario.simulation.max_duration}")
     for key, value in (("simulation.time_step", scenario.simulation.time_step),
-                       ("simulation.duration", scenario.simulation.duration),
                        ("simulation.publish_period", scenario.simulation.publish_period),
                        ("camera.fov_y_deg", scenario.camera.fov_y_deg),
                        ("camera.height_above_table", scenario.camera.height_above_table)):

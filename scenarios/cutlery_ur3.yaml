@@ -10,5 +10,3 @@ objects:
   - {label: knife, xy: [0.06, -0.12], yaw_deg: 120}
   - {label: spoon, xy: [0.18, -0.24], yaw_deg: 250}
   - {label: fork, xy: [-0.05, -0.21], yaw_deg: 80}
-simulation:
-  duration: 120.0

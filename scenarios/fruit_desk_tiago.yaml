@@ -12,5 +12,3 @@ objects:
   - {label: mouse, xy: [-0.10, -0.03], yaw_deg: 200}
   - {label: remote, xy: [0.17, 0.22], yaw_deg: 100}
   - {label: cup, xy: [-0.30, 0.25], yaw_deg: 60}
-simulation:
-  duration: 120.0

@@ -15,5 +15,3 @@ objects:
   - {label: apple, xy: [-0.25, 0.15], yaw_deg: 0}
   - {label: cell phone, xy: [0.20, 0.15], yaw_deg: 30}
   - {label: book, xy: [0.00, 0.05], yaw_deg: 80}
-simulation:
-  duration: 120.0

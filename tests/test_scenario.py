@@ -42,7 +42,7 @@ def test_robot_kinds_of_shipped_scenarios():
 BAD = {
     "unknown key": (BASE + "bogus: 1\n", "bogus: unknown key"),
     "unknown nested key": (BASE + "simulation:\n  durration: 3\n", "simulation.durration"),
-    "wrong type": (BASE + "simulation:\n  duration: soon\n", "simulation.duration: expected a number"),
+    "wrong type": (BASE + "simulation:\n  max_duration: soon\n", "simulation.max_duration: expected a number"),
     "wrong list": (BASE + "objects:\n  - {label: fork, xy: 3}\n", "objects[0].xy: expected a list"),
     "unknown class": (BASE + "objects:\n  - {label: teapot, xy: [0, 0]}\n",
                       "objects[0].label: unknown object class 'teapot'"),
@@ -85,15 +85,15 @@ def test_cli_exits_2_with_one_line(case, write_scenario, tmp_path):
 
 def test_overrides(write_scenario):
     path = write_scenario(BASE + "objects:\n  - {label: fork, xy: [0, 0]}\n")
-    scenario = load_scenario(path, ["simulation.duration=3.5", "objects[0].yaw_deg=45",
+    scenario = load_scenario(path, ["simulation.max_duration=3.5", "objects[0].yaw_deg=45",
                                     "robots[0].name=left"])
-    assert scenario.simulation.duration == 3.5
+    assert scenario.simulation.max_duration == 3.5
     assert scenario.objects[0].yaw_deg == 45
     assert scenario.robots[0].name == "left"
     with pytest.raises(ScenarioError, match=r"objects\[3\]"):
         load_scenario(path, ["objects[3].xy=[0,0]"])
     with pytest.raises(ScenarioError, match="expected key=value"):
-        load_scenario(path, ["simulation.duration"])
+        load_scenario(path, ["simulation.max_duration"])
 
 
 def test_random_placement_is_seeded_non_overlapping_and_reachable(write_scenario):

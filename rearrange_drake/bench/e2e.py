@@ -18,7 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from rearrange_drake.bench import BenchArgumentError, result, target
+from rearrange_drake.bench import (BenchArgumentError, count, nonnegative_float, positive_int,
+                                   result, steps, target)
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 SETUPS = {  # the arm mounts of the shipped scenarios
@@ -39,21 +40,24 @@ TARGETS = {
 def add_arguments(parser) -> None:
     parser.add_argument("--scenarios", default=str(SCENARIOS),
                         help="folder of scenario files, each run once ('' for none)")
-    parser.add_argument("--tables", type=int, default=20, help="random tables per arm setup")
+    parser.add_argument("--tables", type=count, default=20, help="random tables per arm setup")
     parser.add_argument("--setups", default="ur3,tiago,both",
                         help="comma-separated arm setups for the random tables: ur3, tiago, both")
     parser.add_argument("--seed", type=int, default=0, help="first random table's seed")
-    parser.add_argument("--duration", type=float, default=200.0,
-                        help="simulated seconds a run may take at most")
-    parser.add_argument("--jobs", type=int, default=1, help="runs in parallel (processes)")
+    parser.add_argument("--duration", type=nonnegative_float, default=200.0,
+                        help="simulated seconds each run may take at most "
+                             "(simulation.max_duration; 0: each run's automatic cap)")
+    parser.add_argument("--jobs", type=positive_int, default=1,
+                        help="runs in parallel (processes)")
     parser.add_argument("--keep", default="", help="folder to keep each run's outputs in")
 
 
 def random_table(setup: str, seed: int, duration: float) -> dict:
-    """A random table's scenario (as raw YAML data): 3-6 objects, seeded."""
-    count = 3 + seed % 4
+    """A random table's scenario (as raw YAML data): 3-6 objects, seeded; at most `duration`
+    simulated seconds (0: the automatic cap)."""
+    n = 3 + seed % 4
     return {"name": f"random_{setup}_{seed}", "seed": seed, "robots": SETUPS[setup],
-            "random_objects": {"count": count}, "simulation": {"duration": duration},
+            "random_objects": {"count": n}, "simulation": {"max_duration": duration},
             "outputs": {"replay": False}}
 
 
@@ -96,13 +100,14 @@ def _tables(args) -> list[dict]:
 
 
 def run_case(case: tuple) -> dict:
-    """One run: (kind, setup, scenario path or raw data, keep folder) -> its figures."""
+    """One run: (kind, setup, scenario path or raw data, keep folder, cap) -> its figures."""
     from rearrange_drake.run import run_scenario
     from rearrange_drake.scenario import load_scenario, scenario_from_dict
 
-    kind, setup, source, keep = case
+    kind, setup, source, keep, duration = case
     if kind == "file":
-        scenario = load_scenario(source, ["outputs.replay=false"])
+        scenario = load_scenario(source, ["outputs.replay=false"] + (
+            [f"simulation.max_duration={duration}"] if duration > 0 else []))
     else:
         scenario = scenario_from_dict(source, f"<bench e2e {source['name']}>")
     with tempfile.TemporaryDirectory() as tmp:
@@ -110,25 +115,26 @@ def run_case(case: tuple) -> dict:
         start = time.perf_counter()
         report = run_scenario(scenario, out)
         wall = time.perf_counter() - start
-    ex = report.execution
-    objects = ex["objects"]
+    ex, objects, totals = report.execution, report.objects, report.totals
+    mm = lambda m: 1000 * m if m is not None else 0.0  # none: no bystander, no contact
     return {
         "case": scenario.name, "setup": setup, "objects": len(objects),
-        "within_tolerance": ex["within_tolerance"],
+        "within_tolerance": totals["within_tolerance"],
         "position_error_cm": [100 * o["position_error_m"] for o in objects
-                              if "position_error_m" in o],
-        "yaw_error_rad": [o["yaw_error_rad"] for o in objects if "yaw_error_rad" in o],
+                              if o["position_error_m"] is not None],
+        "yaw_error_rad": [o["yaw_error_rad"] for o in objects if o["yaw_error_rad"] is not None],
         "no_goal": sum(o["goal"] is None for o in objects),
         "unmovable": len(ex["unmovable"]), "moves": len(ex["moves"]),
         "buffer_moves": sum(m["buffer"] for m in ex["moves"]),
         "rounds": ex["rounds"], "grasp_retries": ex["grasp_retries"],
         "arms_together_s": ex["arms_together_s"],
-        "bystander_disturbance_mm": ex["bystander_disturbance_mm_max"],
-        "collisions": ex["collisions_total"],
-        "collision_push_mm": ex["collision_push_mm_max"],
-        "end": ex["end"], "sim_s": round(report.sim_time_s, 3), "wall_s": round(wall, 2),
-        "realtime_factor": round(report.realtime_factor, 3),
-        "stage_s": ex.get("stage_s", {}),
+        "bystander_disturbance_mm": mm(totals["bystander_disturbance_m_max"]),
+        "collisions": totals["collisions"],
+        "collision_push_mm": mm(totals["collision_push_m_max"]),
+        "end": report.ending, "exit_status": report.exit_status,
+        "sim_s": round(report.sim_time_s, 3), "wall_s": round(wall, 2),
+        "realtime_factor": round(report.realtime_factor or 0.0, 3),
+        "stage_s": report.timings["stage_s"],
     }
 
 
@@ -165,16 +171,19 @@ def run(args) -> dict:
         folder = Path(args.scenarios)
         if not folder.is_dir():
             raise BenchArgumentError(f"--scenarios {folder}: no such folder")
-        cases += [("file", "scenario", str(p), args.keep) for p in sorted(folder.glob("*.yaml"))]
+        cases += [("file", "scenario", str(p), args.keep, args.duration)
+                  for p in sorted(folder.glob("*.yaml"))]
     if args.tables < 0 or args.jobs < 1:
         raise BenchArgumentError("--tables must be >= 0 and --jobs >= 1")
-    cases += [("table", setup, raw, args.keep) for setup, raw in _tables(args)]
+    cases += [("table", setup, raw, args.keep, args.duration) for setup, raw in _tables(args)]
+    if not cases:
+        raise BenchArgumentError("nothing to run: --scenarios '' and --tables 0")
     if args.jobs > 1:
         import multiprocessing
         with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
-            done = pool.map(run_case, cases, chunksize=1)
+            done = list(steps(pool.imap(run_case, cases, chunksize=1), len(cases), args))
     else:
-        done = [run_case(c) for c in cases]
+        done = [run_case(c) for c in steps(cases, len(cases), args)]
     metrics = _summary(done)
     for setup in sorted({c["setup"] for c in done}):
         part = _summary([c for c in done if c["setup"] == setup])

@@ -17,17 +17,20 @@ from pathlib import Path
 
 import numpy as np
 
-from rearrange_drake.bench import result, target
+from rearrange_drake.bench import positive_int, result, share, steps, target
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "mixed_two_arms.yaml"
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--tables", type=int, default=50)
-    parser.add_argument("--candidates", type=int, default=10)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--extra-rate", type=float, default=0.2)
-    parser.add_argument("--missing-rate", type=float, default=0.1)
+    parser.add_argument("--tables", type=positive_int, default=50, help="random tables")
+    parser.add_argument("--candidates", type=positive_int, default=10,
+                        help="imagined scenes per table")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the random tables")
+    parser.add_argument("--extra-rate", type=share, default=0.2,
+                        help="share of scenes drawn with one extra object")
+    parser.add_argument("--missing-rate", type=share, default=0.1,
+                        help="share of scenes drawn with one object missing")
 
 
 def run(args) -> dict:
@@ -55,7 +58,7 @@ def run(args) -> dict:
     rng = np.random.default_rng(args.seed)
     categories, cases, seconds, tidy0, tidy1, pos_err, yaw_err = [], [], [], [], [], [], []
     valid = 0
-    for k in range(args.tables):
+    for k in steps(range(args.tables), args.tables, args, "tables"):
         specs = random_table(rng, catalogue, int(rng.integers(3, 9)))
         station = make_station(Scenario(name=f"table{k}", robots=[], objects=specs))
         context = station.diagram.CreateDefaultContext()

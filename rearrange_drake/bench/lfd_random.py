@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rearrange_drake.bench import result, target
+from rearrange_drake.bench import positive_float, positive_int, result, steps, target
 
 PIXELS_PER_UNIT = 320.0  # the paper's camera: [-1, 1] spans 640 pixels
 SHORT_BELOW = 200.0 / PIXELS_PER_UNIT
@@ -35,10 +35,13 @@ WORKSPACE = 1.2
 def add_arguments(parser) -> None:
     default = Path(__file__).resolve().parents[3] / "shared" / "data" / "paper_demos"
     parser.add_argument("--data", default=str(default), help="folder with datosIzq, datosDch, ...")
-    parser.add_argument("--pairs", type=int, default=100, help="random pairs per experiment")
-    parser.add_argument("--tol", type=float, default=0.05, help="start/end tolerance (units)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--timing-repeats", type=int, default=15)
+    parser.add_argument("--pairs", type=positive_int, default=100,
+                        help="random pairs per experiment")
+    parser.add_argument("--tol", type=positive_float, default=0.05,
+                        help="start/end tolerance (units)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the random pairs")
+    parser.add_argument("--timing-repeats", type=positive_int, default=15,
+                        help="paths timed per method (the median counts)")
 
 
 def feasible(path: np.ndarray, start, goal, tol: float) -> bool:
@@ -92,7 +95,7 @@ def run(args) -> dict:
     rng = np.random.default_rng(args.seed)
     cases = []
     hits = {"ours": [], "tpgmm": [], "ours_mixed": []}
-    for k in range(args.pairs):
+    for k in steps(range(args.pairs), args.pairs, args, "random pairs"):
         start, goal = rng.uniform(-1, 1, 2), rng.uniform(-1, 1, 2)
         frames = _frames(start, goal, rng)
         d = float(np.linalg.norm(goal - start))
@@ -108,7 +111,7 @@ def run(args) -> dict:
                           "distance": round(d, 4), "feasible": ok})
 
     by_distance = {}
-    for px in DISTANCES_PX:
+    for px in steps(DISTANCES_PX, len(DISTANCES_PX), args, "distances"):
         d = px / PIXELS_PER_UNIT
         for k in range(args.pairs):
             for _ in range(1000):  # bounded rejection: the goal must stay in the workspace

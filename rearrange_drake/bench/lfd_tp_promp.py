@@ -23,7 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from rearrange_drake.bench import BenchArgumentError, result, target
+from rearrange_drake.bench import (BenchArgumentError, count, positive_int, result, steps,
+                                   target)
 
 # Paper Table 4 (mean over splits, mm), printed beside ours.
 PAPER = {
@@ -44,10 +45,11 @@ POOLED_SIZES = (6, 12, 24)  # training-set sizes of the reference learning curve
 def add_arguments(parser) -> None:
     default = Path(__file__).resolve().parents[3] / "shared" / "data" / "tp_promp"
     parser.add_argument("--data", default=str(default), help="folder with shooting.mat, sweeping.mat")
-    parser.add_argument("--splits", type=int, default=100, help="use the first N splits")
-    parser.add_argument("--states", type=int, default=2,
+    parser.add_argument("--splits", type=positive_int, default=100,
+                        help="use the first N splits")
+    parser.add_argument("--states", type=positive_int, default=2,
                         help="Gaussians per model (6 demonstrations of 23 points support few)")
-    parser.add_argument("--pooled-draws", type=int, default=5,
+    parser.add_argument("--pooled-draws", type=count, default=5,
                         help="random training sets per demonstration and size in the reference "
                              "learning curve (0: only the one with all demonstrations)")
 
@@ -129,7 +131,8 @@ def run(args) -> dict:
         raise BenchArgumentError(f"--pooled-draws {args.pooled_draws}: must be 0 or more")
     data = Path(args.data)
     cases, errors, pooled = [], {}, {}  # errors[(method, task)] -> list of dicts
-    for task, file in (("shoot", "shooting.mat"), ("sweep", "sweeping.mat")):
+    files = (("shoot", "shooting.mat"), ("sweep", "sweeping.mat"))
+    for task, file in steps(files, len(files), args, "tasks"):
         four = load_splits(data / file, 4)[:args.splits]
         two = load_splits(data / file, 2)[:args.splits]
         pooled[task] = pooled_errors(distinct_demonstrations(four), args.states,

@@ -13,16 +13,17 @@ import time
 
 import numpy as np
 
-from rearrange_drake.bench import result, target
+from rearrange_drake.bench import positive_int, result, target
 
 MATCH_GATE = 0.03  # m
 TOUCH_SHARE = 0.35
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--tables", type=int, default=50)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--backend", default="geometric", choices=("geometric", "ground_truth"))
+    parser.add_argument("--tables", type=positive_int, default=50, help="random tables")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the random tables")
+    parser.add_argument("--backend", default="geometric", choices=("geometric", "ground_truth"),
+                        help="segmenter judged against the truth")
 
 
 def random_table(rng, catalogue, n_objects: int, max_tries: int = 400):

@@ -9,16 +9,18 @@ import statistics
 import time
 from pathlib import Path
 
-from rearrange_drake.bench import result, target
+from rearrange_drake.bench import positive_float, positive_int, result, steps, target
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "mixed_two_arms.yaml"
 
 
 def add_arguments(parser) -> None:
     parser.add_argument("--scenario", default=str(DEFAULT_SCENARIO),
-                        help="scenario to simulate (default: the mixed two-arm table)")
-    parser.add_argument("--duration", type=float, default=2.0, help="simulated s per repeat")
-    parser.add_argument("--repeats", type=int, default=3)
+                        help="scenario to simulate (the mixed two-arm table)")
+    parser.add_argument("--duration", type=positive_float, default=2.0,
+                        help="simulated seconds per repeat")
+    parser.add_argument("--repeats", type=positive_int, default=3,
+                        help="repeats; the median real-time factor counts")
 
 
 def run(args) -> dict:
@@ -28,9 +30,9 @@ def run(args) -> dict:
     from rearrange_drake.scenario import load_scenario
     from rearrange_drake.station import hold_home, make_station
 
-    scenario = load_scenario(args.scenario, [f"simulation.duration={args.duration}"])
+    scenario = load_scenario(args.scenario, [f"simulation.max_duration={args.duration}"])
     cases = []
-    for k in range(args.repeats):
+    for k in steps(range(args.repeats), args.repeats, args, "repeats"):
         station = make_station(scenario)
         builder = DiagramBuilder()
         builder.AddSystem(station.diagram)

@@ -17,8 +17,8 @@ from rearrange_drake.timing import StageTimer
 
 
 
-def no_goal(reason: str = "nothing observed yet") -> GoalScene:
-    return GoalScene((), (), 0, "", "", (), -1, 0.0, None, reason)
+def no_goal(reason: str = "nothing observed yet", capture_id: int = 0) -> GoalScene:
+    return GoalScene((), (), capture_id, "", "", (), -1, 0.0, None, reason)
 
 
 class ImaginationSystem(LeafSystem):
@@ -57,8 +57,9 @@ class ImaginationSystem(LeafSystem):
                 new = imagine_goal(obs, self._imaginer, self._read, self._spec, rng,
                                    self._reach, self._doable, self._fits)
             counters.SetAtIndex(1, attempts + 1)
-        else:
-            new = no_goal(obs.error or "nothing on the table to tidy")
+        else:  # answered for this capture, so the planner answers and the loop ends
+            # (test_run: test_an_empty_table_ends_at_its_first_look)
+            new = no_goal(obs.error or "nothing on the table to tidy", obs.capture_id)
         state.get_mutable_abstract_state(self._goal).set_value(new)
 
     def _output(self, context, output) -> None:
