@@ -26,7 +26,8 @@ from matplotlib.lines import Line2D
 from rearrange_drake.geometry import rotation_2d
 from rearrange_drake.models import TABLE_HEIGHT, load_catalogue
 
-ERROR_SCALE = 10.0  # error arrows are drawn this many times their length
+ERROR_SCALE = 10.0  # error arrows shorter than SCALED_BELOW are drawn this many times longer
+SCALED_BELOW = 0.01  # m
 FIG_SIZE = (8.0, 6.9)  # inches, at DPI: the 640 x 480 image, a title above, a legend below
 DPI = 100
 ARM_COLOURS = ("#e63c28", "#286ee6", "#28aa46", "#c87814")
@@ -75,12 +76,32 @@ def _png(fig) -> bytes:
     return buf.getvalue()
 
 
+CHAR_PX, LINE_PX = 4.6, 11.0  # a label's size in image pixels per character, and its height
+
+
 def _label(ax, outline: np.ndarray, text: str, colour: str = "white") -> None:
-    """text just above an outline (pixel points), so it hides nothing of the object."""
-    top = outline[np.argmin(outline[:, 1])]
-    ax.text(outline[:, 0].mean(), top[1] - 4, text, fontsize=7, color=colour, ha="center",
-            va="bottom", bbox={"boxstyle": "round,pad=0.15", "fc": "black", "alpha": 0.6,
-                               "lw": 0})
+    """text beside an outline (pixel points), hiding nothing of the object nor another label:
+    the first of above, below, right, left and further up or down that overlaps no label
+    placed on these axes (ax._labels) and stays in the image."""
+    placed = ax.__dict__.setdefault("_labels", [])
+    w, h = CHAR_PX * len(text) + 4, LINE_PX
+    lo, hi = outline.min(axis=0), outline.max(axis=0)
+    cx, cy = (lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2
+    candidates = [(cx, lo[1] - 3 - h / 2), (cx, hi[1] + 3 + h / 2),
+                  (hi[0] + 4 + w / 2, cy), (lo[0] - 4 - w / 2, cy)]
+    candidates += [(cx, lo[1] - 3 - h / 2 - k * h) for k in range(1, 8)]
+    candidates += [(cx, hi[1] + 3 + h / 2 + k * h) for k in range(1, 8)]
+    width, height = ax.get_xlim()[1], ax.get_ylim()[0]
+
+    def free(x, y):
+        inside = w / 2 <= x <= width - w / 2 and h / 2 <= y <= height - h / 2
+        return inside and all(abs(x - px) > (w + pw) / 2 or abs(y - py) > (h + ph) / 2
+                              for px, py, pw, ph in placed)
+
+    x, y = next(((x, y) for x, y in candidates if free(x, y)), candidates[0])
+    placed.append((x, y, w, h))
+    ax.text(x, y, text, fontsize=7, color=colour, ha="center", va="center",
+            bbox={"boxstyle": "round,pad=0.15", "fc": "black", "alpha": 0.6, "lw": 0})
 
 
 def _z(o: dict) -> float:
@@ -100,11 +121,10 @@ def initial_figure(data: dict, camera, rgb: np.ndarray) -> bytes:
     return _png(fig)
 
 
-def _goal_marks(ax, data: dict, camera, scale: float = ERROR_SCALE,
-                final_outline: bool = True) -> None:
+def _goal_marks(ax, data: dict, camera, final_outline: bool = True) -> None:
     """Per object with a goal: its goal outline (dashed; green within tolerance, red not),
-    its final outline, and an arrow from the goal to the final position, `scale` times its
-    length; labelled with its name and errors."""
+    its final outline, and an arrow from the goal to the final position (ERROR_SCALE times its
+    length when shorter than SCALED_BELOW); labelled with its name and errors."""
     for o in data["objects"]:
         f = o["final"]
         if final_outline:
@@ -119,6 +139,7 @@ def _goal_marks(ax, data: dict, camera, scale: float = ERROR_SCALE,
         px = outline_px(camera, o["class"], g["xy_m"], g["yaw_rad"], _z(o))
         ax.plot(px[:, 0], px[:, 1], color=colour, lw=1.4, ls=GOAL_DASH)
         goal_xy = np.array(g["xy_m"])
+        scale = ERROR_SCALE if o["position_error_m"] < SCALED_BELOW else 1.0
         tip_xy = goal_xy + scale * (np.array(f["xyz_m"][:2]) - goal_xy)
         base, tip = point_px(camera, [goal_xy, tip_xy], _z(o))
         if np.linalg.norm(tip - base) >= 1.0:
@@ -131,13 +152,13 @@ def _goal_marks(ax, data: dict, camera, scale: float = ERROR_SCALE,
                "#8ff0a0" if o["within_tolerance"] else "#ff8a80")
 
 
-def _goal_legend(fig, scale: float = ERROR_SCALE, final_label: str = "where it ended") -> None:
+def _goal_legend(fig, final_label: str = "where it ended") -> None:
     _legend(fig, [
         Line2D([], [], color=WITHIN, lw=1.4, ls=GOAL_DASH, label="goal, reached (within tolerance)"),
         Line2D([], [], color=OUTSIDE, lw=1.4, ls=GOAL_DASH, label="goal, not reached"),
         Line2D([], [], color=FINAL, lw=1.1, label=final_label),
         Line2D([], [], color="#aaaaaa", lw=1.4, marker=">", markevery=[-1],
-               label=f"error: goal -> end, x{scale:g}")])
+               label=f"goal -> end (x{ERROR_SCALE:g} under {100 * SCALED_BELOW:g} cm)")])
 
 
 def final_figure(data: dict, camera, rgb: np.ndarray) -> bytes:

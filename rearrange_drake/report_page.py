@@ -29,7 +29,8 @@ figcaption{font-size:12px;color:#555}
 ARM_COLOURS = ("#e63c28", "#286ee6", "#28aa46", "#c87814")  # as figures.ARM_COLOURS
 CAPTIONS = {
     "final.png": "The table at the end, the arms parked: goals dashed (green reached, red not), "
-                 "arrows from each goal to where the object ended, ten times their length.",
+                 "arrows from each goal to where the object ended (ten times longer when "
+                 "under 1 cm).",
     "overlay.png": "Goal vs final: the imagined scene and the end blended half and half.",
     "initial.png": "The table at the start, as the camera sees it.",
     "imagined.png": "The chosen imagined scene, its goal slots outlined.",
@@ -138,7 +139,7 @@ def _timeline(d: dict) -> str:
     width, left, row, top = 1000, 90, 34, 26
     x = lambda t: left + (width - left - 10) * t / end
     height = top + row * len(arms) + 30
-    svg = [f"<svg id=\"timeline\" xmlns=\"http://www.w3.org/2000/svg\" width=\"100%\" "
+    svg = [f"<svg id=\"timeline\" width=\"100%\" "
            f"viewBox=\"0 0 {width} {height}\" font-size=\"11\">"]
     step = next(s for s in (1, 2, 5, 10, 20, 30, 60, 120, 300, 600, 1e9) if end / s <= 12)
     t = 0.0

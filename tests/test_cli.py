@@ -1,6 +1,7 @@
 """The `rearrange-drake` command end to end: run writes its outputs and says how the run
 ended; bad input is one line and exit 2; bench writes JSON; the pages load in Chromium."""
 
+import argparse
 import base64
 import json
 import math
@@ -14,7 +15,7 @@ import jsonschema
 import pytest
 
 from conftest import SCENARIOS
-from rearrange_drake import bench
+from rearrange_drake import bench, cli
 from rearrange_drake.report import SCHEMA_PATH
 from rearrange_drake.models import TABLE_HEIGHT
 from rearrange_drake.run import REPLAY_CAMERA, REPLAY_TARGET
@@ -134,31 +135,42 @@ def test_bench_e2e_bad_options_are_exit_2(tmp_path):
     (("lfd-random", "--pairs", "-3"), "argument --pairs: must be an integer of at least 1"),
     (("station", "--bogus"), None),  # argparse's top parser finds these
 ])
-def test_bad_bench_arguments_are_one_line(args, says):
-    result = _cli("bench", *args, timeout=120)
-    assert result.returncode == 2
-    assert result.stderr.count("\n") == 1, result.stderr  # one line, no usage block
-    assert result.stderr.startswith(f"rearrange-drake bench {args[0]}: error: {says}" if says
-                                    else "rearrange-drake: error: unrecognized arguments: "
-                                         "--bogus")
-    assert "Traceback" not in result.stderr
+def test_bad_bench_arguments_are_one_line(args, says, capsys):
+    with pytest.raises(SystemExit) as exit_:  # in-process: argparse answers before any run
+        cli.main(["bench", *args])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1, err  # one line, no usage block
+    assert err.startswith(f"rearrange-drake bench {args[0]}: error: {says}" if says
+                          else "rearrange-drake: error: unrecognized arguments: --bogus")
 
 
-def test_every_bench_help_describes_it_and_shows_defaults():
-    result = _cli("bench", "--help", timeout=120)
-    assert result.returncode == 0
+def _subcommands(parser) -> dict:
+    action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return action.choices
+
+
+def _help(capsys, *args) -> str:
+    with pytest.raises(SystemExit) as exit_:
+        cli.main([*args, "--help"])
+    assert exit_.value.code == 0
+    return capsys.readouterr().out
+
+
+def test_every_bench_help_describes_it_and_shows_defaults(capsys):
+    listing = _help(capsys, "bench")
     for name in bench.BENCHMARKS:  # the list names every benchmark with what it measures
         assert re.search(rf"^  {re.escape(name)} +{re.escape(bench.summary(name))}$",
-                         result.stdout, re.M), name
+                         listing, re.M), name
     for name in bench.BENCHMARKS:
-        result = _cli("bench", name, "--help", timeout=120)
-        assert result.returncode == 0
-        assert bench.summary(name) in " ".join(result.stdout.split())
-        assert "(default: " in result.stdout and "--quiet" in result.stdout
-        options = re.findall(r"^  (--[a-z-]+) ", result.stdout, re.M)
-        assert "--json" in options  # each option has a line of help
+        text = _help(capsys, "bench", name)
+        assert bench.summary(name) in " ".join(text.split())
+        assert "(default: " in text and "--quiet" in text
+    benches = _subcommands(_subcommands(cli._parser())["bench"])
+    for name, parser in benches.items():  # every option says what it does
+        assert all(action.help for action in parser._actions), name
     assert "--tables TABLES       random tables per arm setup (default: 20)" in \
-        _cli("bench", "e2e", "--help", timeout=120).stdout
+        _help(capsys, "bench", "e2e")
 
 
 def _replay_commands(html: str) -> list[bytes]:

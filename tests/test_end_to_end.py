@@ -4,42 +4,56 @@ figures."""
 import json
 import math
 
+import jsonschema
 import pytest
 
 from rearrange_drake.bench.e2e import _summary, random_table
-from rearrange_drake.report import _is_move_of
+from rearrange_drake.execution.state import MoveRecord
+from rearrange_drake.report import SCHEMA_PATH, _is_move_of
 from rearrange_drake.run import run_scenario
 from rearrange_drake.scenario import load_scenario, scenario_from_dict
-from rearrange_drake.execution.state import MoveRecord
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
+SCHEMA = json.loads(SCHEMA_PATH.read_text())
 
 
 @pytest.mark.slow
 def test_cutlery_is_tidied_within_tolerance(tmp_path):
-    scenario = load_scenario(ROOT / "scenarios" / "cutlery_ur3.yaml",
-                             ["outputs.replay=false", "simulation.duration=150"])
+    # Under the automatic cap (150 s for 4 objects): it ends on its own, well before.
+    scenario = load_scenario(ROOT / "scenarios" / "cutlery_ur3.yaml", ["outputs.replay=false"])
     report = run_scenario(scenario, tmp_path / "out")
     saved = json.loads((tmp_path / "out" / "report.json").read_text())
-    ex = saved["execution"]
-    assert ex["goal_valid"] and ex["end"] == "every object is within tolerance"
+    jsonschema.validate(saved, SCHEMA)
+    assert saved["ending"]["name"] == "done" and report.exit_status == 0
+    assert saved["ending"]["left"] == [] and saved["ending"]["out_of_reach"] == []
+    assert saved["goal"]["valid"] and saved["execution"]["loop_end"] == \
+        "every object is within tolerance"
+    assert saved["simulation"]["simulated_s"] < 0.5 * saved["simulation"]["max_duration_s"]
     tol = scenario.execution
-    for obj in ex["objects"]:
-        assert obj["within_tolerance"], obj["name"]
+    assert saved["tolerances"] == {"position_m": tol.position_tolerance,
+                                   "yaw_rad": tol.yaw_tolerance}
+    ex = saved["execution"]
+    for obj in saved["objects"]:
+        assert obj["within_tolerance"] and obj["status"] == "within_tolerance", obj["name"]
         assert obj["position_error_m"] <= tol.position_tolerance
         assert obj["yaw_error_rad"] <= tol.yaw_tolerance
         assert obj["arms"] == ["ur3"] and not obj["bystander"]
     assert all(m["grasped"] and m["tracked"] for m in ex["moves"])
+    assert sorted(m["object"] for m in ex["moves"]) == sorted(o["name"] for o in saved["objects"])
+    # The first look, with the arm parked, saw every object.
+    assert len(saved["perception"]["captures"][0]["objects"]) == 4
     # The contact log saw the gripper hold each object; anything else it touched, it did not
     # push (a finger may brush a neighbour for a sample as it lets go).
     assert ex["arm_contact_samples"] > 4 * 20
     assert all(c["samples"] <= 3 for c in ex["collisions"])
-    assert ex["bystander_disturbance_mm_max"] <= 5.0
+    assert (saved["totals"]["bystander_disturbance_m_max"] or 0.0) <= 0.005
     # Every stage was timed, and physics is what is left of the simulation's wall time.
+    stages = saved["timings"]["stage_s"]
     assert {"perception", "imagination", "planning", "trajectories", "parking",
-            "physics_and_control"} <= set(ex["stage_s"])
-    assert sum(ex["stage_s"].values()) == pytest.approx(report.timings["simulate_s"], rel=0.01)
-    assert {"initial.png", "final.png", "imagined.png", "paths.png"} <= set(saved["files"])
+            "physics_and_control"} <= set(stages)
+    assert sum(stages.values()) == pytest.approx(saved["timings"]["simulate_s"], rel=0.01)
+    assert {"initial.png", "final.png", "imagined.png", "paths.png", "overlay.png",
+            "report.html"} <= set(saved["files"])
 
 
 @pytest.mark.slow
@@ -53,25 +67,34 @@ objects:
   - {label: knife, xy: [0.06, -0.12], yaw_deg: 120}
   - {label: apple, xy: [0.38, 0.26]}
 outputs: {replay: false}
-simulation: {duration: 120.0}
 """)
-    run_scenario(load_scenario(path), tmp_path / "out")
-    ex = json.loads((tmp_path / "out" / "report.json").read_text())["execution"]
-    assert ex["goal_valid"]
-    assert [(u["class"], u["why"]) for u in ex["unmovable"]] == [
-        ("apple", "no arm reaches where it stands")]
-    by_class = {o["class"]: o for o in ex["objects"]}
+    report = run_scenario(load_scenario(path), tmp_path / "out")
+    saved = json.loads((tmp_path / "out" / "report.json").read_text())
+    jsonschema.validate(saved, SCHEMA)
+    ex = saved["execution"]
+    assert saved["goal"]["valid"]
+    assert [(u["object"], u["class"], u["why"]) for u in ex["unmovable"]] == [
+        ("apple_0", "apple", "no arm reaches where it stands")]
+    by_class = {o["class"]: o for o in saved["objects"]}
     assert by_class["fork"]["within_tolerance"] and by_class["knife"]["within_tolerance"]
-    assert not by_class["apple"]["within_tolerance"] and by_class["apple"]["moved_m"] < 0.002
-    assert ex["end"] == "nothing more can be moved"
+    apple = by_class["apple"]
+    assert not apple["within_tolerance"] and apple["moved_m"] < 0.002
+    assert apple["status"] == "out_of_reach" and not apple["reachable"]
+    assert apple["reason"] == "no arm reaches where it stands"
+    # The rest is tidy and the apple no arm reaches does not count against the run: exit 0.
+    assert ex["loop_end"] == "nothing more can be moved"
+    assert saved["ending"] == {"name": "done", "reason": "nothing more can be moved",
+                               "exit_status": 0, "left": [], "out_of_reach": ["apple_0"]}
+    assert report.exit_status == 0
 
 
 def test_a_move_record_names_the_object_it_carried():
     record = MoveRecord(1, 0, "fork", "ur3", False, 0.0, 5.0, True, (), (0.10, 0.20, 0.0),
                         (-0.20, 0.00, 1.0))
-    picked = {"initial": {"xyz": [0.11, 0.21, 0.75]}, "final": {"xyz": [0.3, 0.3, 0.75]}}
-    placed = {"initial": {"xyz": [0.4, 0.4, 0.75]}, "final": {"xyz": [-0.19, 0.01, 0.75]}}
-    bystander = {"initial": {"xyz": [0.15, 0.20, 0.75]}, "final": {"xyz": [0.15, 0.20, 0.75]}}
+    picked = {"initial": {"xyz_m": [0.11, 0.21, 0.75]}, "final": {"xyz_m": [0.3, 0.3, 0.75]}}
+    placed = {"initial": {"xyz_m": [0.4, 0.4, 0.75]}, "final": {"xyz_m": [-0.19, 0.01, 0.75]}}
+    bystander = {"initial": {"xyz_m": [0.15, 0.20, 0.75]},
+                 "final": {"xyz_m": [0.15, 0.20, 0.75]}}
     assert _is_move_of(record, picked) and _is_move_of(record, placed)
     assert not _is_move_of(record, bystander)
 
@@ -89,14 +112,15 @@ def test_contacts_no_move_explains_are_collisions():
     hits = {(h["arm"], h["object"]): h for h in collisions(touches, [move], [fork, cup])}
     assert set(hits) == {("ur3", "cup_0"), ("ur3", "fork_0"), ("tiago", "fork_0")}
     assert hits[("ur3", "cup_0")]["samples"] == 2
-    assert hits[("ur3", "fork_0")]["t_first"] == 12.0 and hits[("ur3", "fork_0")]["samples"] == 1
-    assert hits[("ur3", "cup_0")]["pushed_mm"] == 0.0  # its samples: no edges given
+    assert hits[("ur3", "fork_0")]["t_first_s"] == 12.0
+    assert hits[("ur3", "fork_0")]["samples"] == 1
+    assert hits[("ur3", "cup_0")]["pushed_m"] == 0.0  # its samples: no edges given
     # With the contact log's edges, a push is measured from just before the contact to just
     # after it (the object moves between samples: here 12 mm, all of it unsampled).
     edges = [(3.95, "ur3", "cup_0", 0.3, 0.0), (4.1, "ur3", "cup_0", 0.312, 0.0)]
     hits = {(h["arm"], h["object"]): h for h in collisions(touches, [move], [fork, cup], edges)}
-    assert hits[("ur3", "cup_0")]["pushed_mm"] == pytest.approx(12.0)
-    assert hits[("ur3", "fork_0")]["pushed_mm"] == 0.0
+    assert hits[("ur3", "cup_0")]["pushed_m"] == pytest.approx(0.012)
+    assert hits[("ur3", "fork_0")]["pushed_m"] == 0.0
 
 
 def test_random_tables_are_valid_scenarios_of_three_to_six_objects():
