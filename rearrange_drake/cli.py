@@ -149,8 +149,14 @@ def _bench(args) -> int:
     from rearrange_drake.progress import Progress
     from rearrange_drake.scenario import ScenarioError
     module = bench.load(args.benchmark)
-    if args.json and Path(args.json).is_dir():
-        return _error(f"--json {args.json}: is a folder; give a file name")
+    if args.json:  # before the benchmark runs, not after
+        from rearrange_drake.run import OutputError, check_out_dir
+        if Path(args.json).is_dir():
+            return _error(f"--json {args.json}: is a folder; give a file name")
+        try:
+            check_out_dir(Path(args.json).absolute().parent)
+        except OutputError as e:
+            return _error(f"--json {args.json}: {e}")
     _quiet_drake(args.quiet)
     args.progress = Progress(enabled=not args.quiet)
     try:

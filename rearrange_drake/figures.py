@@ -154,7 +154,8 @@ def _goal_marks(ax, data: dict, camera, final_outline: bool = True) -> None:
 
 def _goal_legend(fig, final_label: str = "where it ended") -> None:
     _legend(fig, [
-        Line2D([], [], color=WITHIN, lw=1.4, ls=GOAL_DASH, label="goal, reached (within tolerance)"),
+        Line2D([], [], color=WITHIN, lw=1.4, ls=GOAL_DASH,
+               label="goal, reached (within tolerance)"),
         Line2D([], [], color=OUTSIDE, lw=1.4, ls=GOAL_DASH, label="goal, not reached"),
         Line2D([], [], color=FINAL, lw=1.1, label=final_label),
         Line2D([], [], color="#aaaaaa", lw=1.4, marker=">", markevery=[-1],

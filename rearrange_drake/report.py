@@ -379,6 +379,19 @@ def exit_status(ending: str, rows) -> int:
     return EXIT_TIDY if ended and tidy else EXIT_UNFINISHED
 
 
+def ending_record(ending: str, execution, goal, cap: float, rows) -> dict:
+    """How the run ended, why, its exit status, the reachable objects left out of tolerance
+    and those out of every arm's reach. A loop that ended on its own while the plant has a
+    reachable object out of tolerance says so in its reason."""
+    left = [r["name"] for r in rows if r["reachable"] and not r["within_tolerance"]]
+    reason = ending_reason(ending, execution, goal, cap)
+    if ending in ("done", "nothing_to_do") and left:
+        reason += (f" as the robot saw it; in the plant {len(left)} reachable object(s) are "
+                   f"out of tolerance")
+    return {"name": ending, "reason": reason, "exit_status": exit_status(ending, rows),
+            "left": left, "out_of_reach": [r["name"] for r in rows if not r["reachable"]]}
+
+
 def robot_records(station, plant_context) -> list[dict]:
     out = []
     for arm in station.arms.values():

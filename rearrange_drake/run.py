@@ -21,10 +21,9 @@ from rearrange_drake.execution.state import Phase
 from rearrange_drake.models import TABLE_HEIGHT
 from rearrange_drake.progress import Progress
 from rearrange_drake.rearrangement import Rearrangement, add_rearrangement
-from rearrange_drake.report import (RunReport, capture_record, ending_of, ending_reason,
-                                    execution_record, exit_status, goal_record,
-                                    object_pose_record, object_records, robot_records,
-                                    totals_record, versions)
+from rearrange_drake.report import (RunReport, capture_record, ending_of, ending_record,
+                                    execution_record, goal_record, object_pose_record,
+                                    object_records, robot_records, totals_record, versions)
 from rearrange_drake.scenario import Scenario, max_duration_for
 from rearrange_drake.station import Station, make_station
 from rearrange_drake.systems.contact_log import make_contact_log
@@ -41,7 +40,7 @@ REPLAY_TARGET = np.array([0.0, 0.0, TABLE_HEIGHT])
 # For the progress estimate only: simulated seconds a move takes before one has run, and
 # those a park and a look take.
 EXPECTED_MOVE_S = 16.0
-EXPECTED_LOOK_S = 8.0
+EXPECTED_LOOK_S = 6.0
 
 
 class OutputError(ValueError):
@@ -162,11 +161,7 @@ def _report_data(scenario, station, plant_context, initial_poses, captures, goal
         "version": 4,
         "scenario": {"name": scenario.name, "source": scenario.source, "seed": scenario.seed},
         "versions": versions(),
-        "ending": {"name": ending, "reason": ending_reason(ending, execution, goal, cap),
-                   "exit_status": exit_status(ending, rows),
-                   "left": [r["name"] for r in rows if r["reachable"] and
-                            not r["within_tolerance"]],
-                   "out_of_reach": [r["name"] for r in rows if not r["reachable"]]},
+        "ending": ending_record(ending, execution, goal, cap, rows),
         "tolerances": {"position_m": ex_spec.position_tolerance,
                        "yaw_rad": ex_spec.yaw_tolerance},
         "simulation": {"time_step_s": scenario.simulation.time_step,

@@ -293,9 +293,10 @@ def validate(scenario: Scenario) -> None:
         n = len(ARM_KINDS[robot.kind].joints)
         if robot.home and len(robot.home) != n:
             raise ScenarioError(f"{src}: {key}.home: expected {n} joint positions")
-    if not scenario.simulation.max_duration >= 0:
+    cap = scenario.simulation.max_duration
+    if not cap >= 0:
         raise ScenarioError(f"{src}: simulation.max_duration: must be 0 (automatic, from the "
-                            f"number of objects) or positive, got {scenario.simulation.max_duration}")
+                            f"number of objects) or positive, got {cap}")
     for key, value in (("simulation.time_step", scenario.simulation.time_step),
                        ("simulation.publish_period", scenario.simulation.publish_period),
                        ("camera.fov_y_deg", scenario.camera.fov_y_deg),

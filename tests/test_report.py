@@ -19,8 +19,8 @@ from rearrange_drake.execution.state import Busy, Execution, MoveRecord, Phase
 from rearrange_drake.models import TABLE_HEIGHT
 from rearrange_drake.progress import Progress
 from rearrange_drake.report import (EXIT_TIDY, EXIT_UNFINISHED, SCHEMA_PATH, RunReport,
-                                    ending_of, execution_record, exit_status, object_records,
-                                    totals_record, wrap_yaw)
+                                    ending_of, ending_record, execution_record, exit_status,
+                                    object_records, totals_record, wrap_yaw)
 from rearrange_drake.scenario import ExecutionSpec, SimulationSpec, max_duration_for
 from rearrange_drake.scene import CameraModel, GoalScene, GoalSlot, Move, Plan, SceneObservation
 
@@ -140,6 +140,12 @@ def test_a_robot_that_saw_an_object_tidy_is_told_apart_from_one_left_undone():
     assert knife["status"] == "out_of_tolerance"
     assert knife["reason"] == ("7.0 mm and 0.000 rad from its goal; the last look saw it 0.0 mm "
                                "and 0.000 rad off, within tolerance")
+    ending = ending_record("done", dc.replace(done, reason="every object is within tolerance"),
+                           goal, 150.0, rows)
+    assert ending == {"name": "done", "exit_status": EXIT_UNFINISHED, "left": ["knife_0"],
+                      "out_of_reach": ["apple_0"],
+                      "reason": "every object is within tolerance as the robot saw it; in the "
+                                "plant 1 reachable object(s) are out of tolerance"}
 
 
 def test_totals_are_si_and_null_where_there_is_no_figure():

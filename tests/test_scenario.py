@@ -42,7 +42,8 @@ def test_robot_kinds_of_shipped_scenarios():
 BAD = {
     "unknown key": (BASE + "bogus: 1\n", "bogus: unknown key"),
     "unknown nested key": (BASE + "simulation:\n  durration: 3\n", "simulation.durration"),
-    "wrong type": (BASE + "simulation:\n  max_duration: soon\n", "simulation.max_duration: expected a number"),
+    "wrong type": (BASE + "simulation:\n  max_duration: soon\n",
+                   "simulation.max_duration: expected a number"),
     "wrong list": (BASE + "objects:\n  - {label: fork, xy: 3}\n", "objects[0].xy: expected a list"),
     "unknown class": (BASE + "objects:\n  - {label: teapot, xy: [0, 0]}\n",
                       "objects[0].label: unknown object class 'teapot'"),
