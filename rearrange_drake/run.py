@@ -21,7 +21,7 @@ from rearrange_drake.execution.state import Phase
 from rearrange_drake.models import TABLE_HEIGHT
 from rearrange_drake.progress import Progress
 from rearrange_drake.rearrangement import Rearrangement, add_rearrangement
-from rearrange_drake.report import (RunReport, capture_record, ending_of, ending_record,
+from rearrange_drake.report import (REPORT_VERSION, RunReport, capture_record, ending_of, ending_record,
                                     execution_record, goal_record, object_pose_record,
                                     object_records, robot_records, totals_record, versions)
 from rearrange_drake.scenario import Scenario, max_duration_for
@@ -158,7 +158,7 @@ def _report_data(scenario, station, plant_context, initial_poses, captures, goal
                                   last_observation=last)
     simulate_s = timings["simulate_s"]
     return {
-        "version": 4,
+        "version": REPORT_VERSION,
         "scenario": {"name": scenario.name, "source": scenario.source, "seed": scenario.seed},
         "versions": versions(),
         "ending": ending_record(ending, execution, goal, cap, rows),

@@ -57,6 +57,22 @@ def test_cutlery_is_tidied_within_tolerance(tmp_path):
 
 
 @pytest.mark.slow
+def test_two_arms_end_on_their_own_under_the_automatic_cap(tmp_path):
+    """mixed_two_arms: 7 moves shared by a UR3 and a TIAGo, about 132 simulated s (it used to
+    hit a fixed 120 s limit mid-move and exit 0)."""
+    scenario = load_scenario(ROOT / "scenarios" / "mixed_two_arms.yaml", ["outputs.replay=false"])
+    report = run_scenario(scenario, tmp_path / "out")
+    saved = json.loads((tmp_path / "out" / "report.json").read_text())
+    jsonschema.validate(saved, SCHEMA)
+    assert saved["ending"]["name"] == "done" and report.exit_status == 0, saved["ending"]
+    assert saved["simulation"]["simulated_s"] < saved["simulation"]["max_duration_s"]
+    assert {o["status"] for o in saved["objects"]} == {"within_tolerance"}
+    assert {m["arm"] for m in saved["execution"]["moves"]} == {"ur3", "tiago"}
+    # The first look comes with both arms parked: every object seen (at t = 0, 5 of 6).
+    assert len(saved["perception"]["captures"][0]["objects"]) == 6
+
+
+@pytest.mark.slow
 def test_an_object_out_of_every_arms_reach_is_reported_and_the_rest_tidied(tmp_path):
     path = tmp_path / "far_apple.yaml"
     path.write_text("""

@@ -18,9 +18,9 @@ from rearrange_drake import figures, report_page
 from rearrange_drake.execution.state import Busy, Execution, MoveRecord, Phase
 from rearrange_drake.models import TABLE_HEIGHT
 from rearrange_drake.progress import Progress
-from rearrange_drake.report import (EXIT_TIDY, EXIT_UNFINISHED, SCHEMA_PATH, RunReport,
-                                    ending_of, ending_record, execution_record, exit_status,
-                                    object_records, totals_record, wrap_yaw)
+from rearrange_drake.report import (EXIT_TIDY, EXIT_UNFINISHED, REPORT_VERSION, SCHEMA_PATH,
+                                    RunReport, ending_of, ending_record, execution_record,
+                                    exit_status, object_records, totals_record, wrap_yaw)
 from rearrange_drake.scenario import ExecutionSpec, SimulationSpec, max_duration_for
 from rearrange_drake.scene import CameraModel, GoalScene, GoalSlot, Move, Plan, SceneObservation
 
@@ -30,6 +30,7 @@ TOL = ExecutionSpec()  # 5 mm, 0.02 rad
 
 def test_the_schema_is_a_valid_json_schema():
     jsonschema.Draft202012Validator.check_schema(SCHEMA)
+    assert SCHEMA["properties"]["version"] == {"const": REPORT_VERSION}
 
 
 def test_yaws_lie_in_one_range():
