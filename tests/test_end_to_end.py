@@ -7,7 +7,7 @@ import math
 import jsonschema
 import pytest
 
-from rearrange_drake.bench.e2e import _summary, random_table
+from rearrange_drake.bench.e2e import _summary, random_table, run_case
 from rearrange_drake.execution.state import MoveRecord
 from rearrange_drake.report import SCHEMA_PATH, _is_move_of
 from rearrange_drake.run import run_scenario
@@ -147,6 +147,22 @@ def test_random_tables_are_valid_scenarios_of_three_to_six_objects():
             counts.add(len(scenario.objects))
             assert len(scenario.robots) == (2 if setup == "both" else 1)
     assert counts == {3, 4, 5, 6}
+
+
+def test_an_e2e_case_reads_the_run_report():
+    """bench e2e's figures come from report.json's keys (SI there; its metric names stay)."""
+    case = run_case(("table", "ur3", random_table("ur3", 0, 2.5), "", 2.5))
+    assert case["case"] == "random_ur3_0" and case["objects"] == 3
+    assert case["end"] == "time_limit" and case["exit_status"] == 3  # 2.5 s: cut short
+    assert case["within_tolerance"] == 0 and case["moves"] <= 1
+    assert case["sim_s"] == pytest.approx(2.5)
+    assert case["bystander_disturbance_mm"] < 1.0 and case["collision_push_mm"] == 0.0
+    # The goal came with the first look (1.9 s): three errors, in cm as the metrics keep them.
+    assert case["no_goal"] == 0 and len(case["position_error_cm"]) == 3
+    assert max(case["position_error_cm"]) > 1.0  # tens of cm: m in report.json, times 100
+    assert "physics_and_control" in case["stage_s"]
+    metrics = _summary([case])
+    assert metrics["within_tolerance_share"] == 0.0 and metrics["runs"] == 1
 
 
 def test_e2e_summary_pools_objects_and_takes_medians():
