@@ -151,7 +151,7 @@ def test_random_tables_are_valid_scenarios_of_three_to_six_objects():
 
 def test_an_e2e_case_reads_the_run_report():
     """bench e2e's figures come from report.json's keys (SI there; its metric names stay)."""
-    case = run_case(("table", "ur3", random_table("ur3", 0, 2.5), "", 2.5))
+    case = run_case(("table", "ur3", random_table("ur3", 0, 2.5), "", ()))
     assert case["case"] == "random_ur3_0" and case["objects"] == 3
     assert case["end"] == "time_limit" and case["exit_status"] == 3  # 2.5 s: cut short
     assert case["within_tolerance"] == 0 and case["moves"] <= 1

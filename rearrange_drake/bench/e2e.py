@@ -100,14 +100,14 @@ def _tables(args) -> list[dict]:
 
 
 def run_case(case: tuple) -> dict:
-    """One run: (kind, setup, scenario path or raw data, keep folder, cap) -> its figures."""
+    """One run: (kind, setup, scenario path or raw data, keep folder, --set items for a file)
+    -> its figures."""
     from rearrange_drake.run import run_scenario
     from rearrange_drake.scenario import load_scenario, scenario_from_dict
 
-    kind, setup, source, keep, duration = case
+    kind, setup, source, keep, overrides = case
     if kind == "file":
-        scenario = load_scenario(source, ["outputs.replay=false"] + (
-            [f"simulation.max_duration={duration}"] if duration > 0 else []))
+        scenario = load_scenario(source, ["outputs.replay=false", *overrides])
     else:
         scenario = scenario_from_dict(source, f"<bench e2e {source['name']}>")
     with tempfile.TemporaryDirectory() as tmp:
@@ -171,11 +171,13 @@ def run(args) -> dict:
         folder = Path(args.scenarios)
         if not folder.is_dir():
             raise BenchArgumentError(f"--scenarios {folder}: no such folder")
-        cases += [("file", "scenario", str(p), args.keep, args.duration)
+        # --duration is each file's cap too (random tables carry theirs, random_table).
+        cap = [f"simulation.max_duration={args.duration}"] if args.duration > 0 else []
+        cases += [("file", "scenario", str(p), args.keep, cap)
                   for p in sorted(folder.glob("*.yaml"))]
     if args.tables < 0 or args.jobs < 1:
         raise BenchArgumentError("--tables must be >= 0 and --jobs >= 1")
-    cases += [("table", setup, raw, args.keep, args.duration) for setup, raw in _tables(args)]
+    cases += [("table", setup, raw, args.keep, ()) for setup, raw in _tables(args)]
     if not cases:
         raise BenchArgumentError("nothing to run: --scenarios '' and --tables 0")
     if args.jobs > 1:
