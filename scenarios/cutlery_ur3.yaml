@@ -12,5 +12,3 @@ objects:
   - {label: fork, xy: [-0.05, -0.21], yaw_deg: 80}
 camera:
   noise: kinect  # what a structured-light RGB-D camera reports (rearrange_drake/sensor_noise.py)
-simulation:
-  duration: 120.0

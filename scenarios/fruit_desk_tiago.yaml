@@ -14,5 +14,3 @@ objects:
   - {label: cup, xy: [-0.30, 0.25], yaw_deg: 60}
 camera:
   noise: kinect  # what a structured-light RGB-D camera reports (rearrange_drake/sensor_noise.py)
-simulation:
-  duration: 120.0

@@ -17,5 +17,3 @@ objects:
   - {label: book, xy: [0.00, 0.05], yaw_deg: 80}
 camera:
   noise: kinect  # what a structured-light RGB-D camera reports (rearrange_drake/sensor_noise.py)
-simulation:
-  duration: 120.0

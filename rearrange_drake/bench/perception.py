@@ -20,19 +20,22 @@ import time
 
 import numpy as np
 
-from rearrange_drake.bench import BenchArgumentError, result, target
+from rearrange_drake.bench import BenchArgumentError, count, positive_int, result, steps, target
 
 MATCH_GATE = 0.03  # m
 TOUCH_SHARE = 0.35
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--tables", type=int, default=50)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--backend", default="geometric", choices=("geometric", "ground_truth"))
-    parser.add_argument("--noise", default="none", help="camera model preset: none, kinect, d435")
-    parser.add_argument("--frames", type=int, default=0,
-                        help="frames fused per capture (0: as the closed loop does)")
+    parser.add_argument("--tables", type=positive_int, default=50, help="random tables")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the random tables")
+    parser.add_argument("--backend", default="geometric", choices=("geometric", "ground_truth"),
+                        help="segmenter judged against the truth")
+    parser.add_argument("--noise", default="none",
+                        help="camera model preset: none, kinect, d435")
+    parser.add_argument("--frames", type=count, default=0,
+                        help="frames fused per capture (0: as the closed loop does: one from a "
+                             "noise-free camera, perception.fusion.FUSED_FRAMES otherwise)")
 
 
 def random_table(rng, catalogue, n_objects: int, max_tries: int = 400):
@@ -103,8 +106,6 @@ def run(args) -> dict:
     from rearrange_drake.station import make_station
     from rearrange_drake.systems.sensor import FRAME_RATE
 
-    if args.tables < 1:
-        raise BenchArgumentError(f"--tables: must be at least 1, got {args.tables}")
     if args.noise not in PRESETS:
         raise BenchArgumentError(f"--noise: unknown preset {args.noise!r} "
                                  f"(known: {', '.join(PRESETS)})")
@@ -118,7 +119,7 @@ def run(args) -> dict:
     cases = []
     n_truth = n_obs = n_match = n_class = 0
     centroid_mm, yaw_deg, direction_ok, frame_ms, capture_ms, camera_ms = [], [], [], [], [], []
-    for k in range(args.tables):
+    for k in steps(range(args.tables), args.tables, args, "tables"):
         specs = random_table(rng, catalogue, int(rng.integers(3, 9)))
         station = make_station(Scenario(name=f"table{k}", seed=args.seed * 1000 + k,
                                         robots=[], objects=specs, camera=camera_spec))
