@@ -29,6 +29,7 @@ def _cli(*args, timeout=300, cwd=None):
 
 
 @pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
+@pytest.mark.slow
 def test_run_writes_report_images_and_pages_and_says_how_it_ended(path, tmp_path):
     out = tmp_path / "out"
     result = _cli("run", str(path), "--out", str(out), "--set", "simulation.max_duration=0.3")
@@ -58,6 +59,7 @@ def test_run_writes_report_images_and_pages_and_says_how_it_ended(path, tmp_path
     assert not list(tmp_path.glob(".partial-*"))  # no staging folder left behind
 
 
+@pytest.mark.slow
 def test_run_without_replay_and_quiet(tmp_path):
     out = tmp_path / "out"
     result = _cli("run", str(SCENARIOS[0]), "--out", str(out), "--quiet",
@@ -180,6 +182,7 @@ def _replay_commands(html: str) -> list[bytes]:
                        html)]
 
 
+@pytest.mark.slow
 def test_replay_page_opens_looking_down_at_the_table(tmp_path):
     """The page holds Drake's SetCameraPose: the camera placed at REPLAY_CAMERA (Drake's
     world, z up), about 45 degrees above the table, and looking at its centre."""
@@ -217,6 +220,7 @@ def _chromium(tmp_path, url: str, *flags) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.skipif(CHROMIUM is None, reason="needs Debian's chromium (.ci/run installs it)")
+@pytest.mark.slow
 def test_replay_and_report_pages_load_offline_in_headless_chromium(tmp_path):
     out = tmp_path / "out"
     assert _cli("run", str(SCENARIOS[0]), "--out", str(out), "--quiet",

@@ -149,6 +149,7 @@ def test_random_tables_are_valid_scenarios_of_three_to_six_objects():
     assert counts == {3, 4, 5, 6}
 
 
+@pytest.mark.slow
 def test_an_e2e_case_reads_the_run_report():
     """bench e2e's figures come from report.json's keys (SI there; its metric names stay)."""
     case = run_case(("table", "ur3", random_table("ur3", 0, 2.5), "", ()))

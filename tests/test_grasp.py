@@ -64,6 +64,7 @@ def _one_object(robot, label, xy, yaw_deg):
     (TIAGO, "spoon", [-0.05, 0.10], 135.0),
 ], ids=["ur3-fork", "ur3-cell_phone", "tiago-apple", "tiago-remote", "ur3-spoon", "ur3-knife",
         "tiago-spoon"])
+@pytest.mark.slow
 def test_gripper_lifts_object_without_slip(robot, label, xy, yaw_deg):
     station, spec, arm, cls, yaw, grasp, above, q_above = _one_object(robot, label, xy, yaw_deg)
     lifted = [grasp[0], grasp[1], grasp[2] + LIFT]
@@ -119,6 +120,7 @@ def test_gripper_lifts_object_without_slip(robot, label, xy, yaw_deg):
     (UR3, "cell phone", [0.10, -0.10], 90.0),
     (TIAGO, "apple", [0.0, 0.12], 0.0),
 ], ids=["ur3-cell_phone", "tiago-apple"])
+@pytest.mark.slow
 def test_jaws_let_go_without_opening_past_the_release_width(robot, label, xy, yaw_deg):
     """A move's jaw command (MoveSchedule.width_trajectory) closes on the object and lets go:
     the fingers must not fly past the release width (a neighbour may stand a few mm beyond it).

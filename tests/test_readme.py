@@ -2,9 +2,12 @@
 
 import re
 
+import pytest
+
 from conftest import ROOT
 
 
+@pytest.mark.slow
 def test_readme_embedding_example_runs(monkeypatch, capsys):
     text = (ROOT / "README.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", text, re.S)

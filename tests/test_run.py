@@ -33,6 +33,7 @@ def test_an_empty_table_ends_at_its_first_look(tmp_path):
     assert saved["objects"] == [] and saved["totals"]["position_error_m_mean"] is None
 
 
+@pytest.mark.slow
 def test_a_rerun_replaces_the_previous_outputs(tmp_path):
     out = tmp_path / "out"
     out.mkdir()
@@ -75,6 +76,7 @@ def _arm_pixels(station, root_context) -> int:
     return int(np.isin(labels, bodies).sum())
 
 
+@pytest.mark.slow
 def test_after_a_time_limit_the_final_image_has_the_arms_parked():
     scenario = load_scenario(SCENARIOS[0], ["outputs.replay=false"])
     station, rearrangement, _, simulator = build_simulation(scenario)

@@ -50,6 +50,7 @@ def test_gravity_feed_forward_cancels_gravity(mixed):
         assert np.abs(ff).max() > 1.0  # gravity really loads these arms
 
 
+@pytest.mark.slow
 def test_arms_hold_home_under_gravity(mixed):
     _, station, simulator = mixed
     context = simulator.get_mutable_context()
@@ -94,6 +95,7 @@ def test_camera_sees_table_and_every_object():
     np.testing.assert_allclose(X_WC.rotation().col(2), [0, 0, -1], atol=1e-9)  # looks down
 
 
+@pytest.mark.slow
 def test_every_catalogue_object_rests_where_it_is_put():
     from rearrange_drake.models import load_catalogue
     from rearrange_drake.scenario import scenario_from_dict
