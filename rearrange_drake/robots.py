@@ -34,6 +34,13 @@ class ArmKind:
     working_limits: tuple[tuple[str, float, float], ...] = ()
     # A prismatic joint that raises the whole arm (TIAGo's torso), or "".
     lift_joint: str = ""
+    # s a joint takes to reach its rated speed from rest: the acceleration every command keeps
+    # to (shared/facts gives none; a quarter of a second is within what both arms' drives do).
+    acceleration_time: float = 0.25
+
+    def rated_accelerations(self, rated_speeds):
+        """Per joint, the acceleration limit (rad/s^2 or m/s^2) from its rated speed."""
+        return [v / self.acceleration_time for v in rated_speeds]
 
 
 UR3 = ArmKind(

@@ -147,7 +147,7 @@ class ExecutionSpec:
 
 @dc.dataclass
 class SimulationSpec:
-    time_step: float = 1e-3
+    time_step: float = 0.004  # s: the plant's step (SAP; test_grasp pins grasps at it)
     # A run lasts until the loop is done (every reachable object within tolerance, nothing more
     # to move, or max_rounds spent) and at most this many simulated seconds (ending
     # `time_limit`); 0: automatic, max_duration_for(count of objects).

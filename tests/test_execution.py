@@ -150,3 +150,22 @@ def test_the_park_pose_is_the_reachable_one_that_hides_least(ur3):
                                                        here.translation(), atol=1e-3)
     pose, q = park_target(ur3, [unreachable], ur3.home, hides)  # none reachable: home
     np.testing.assert_array_equal(q, ur3.home)
+
+
+def test_a_transit_keeps_to_the_rated_speeds_and_accelerations(ur3, tiago):
+    from rearrange_drake.execution.executor import TRANSIT_Z
+    from rearrange_drake.execution.state import TRANSIT_SPEED_SHARE, transit
+    from rearrange_drake.motion.arm_model import solve_top_down
+    from rearrange_drake.motion.transit import transit_waypoints
+    for arm, target in ((ur3, [0.15, -0.15, 0.8]), (tiago, [-0.2, 0.1, 0.8])):
+        q_to = solve_top_down(arm, target, 0.7, arm.home)
+        waypoints = transit_waypoints(arm, arm.home, q_to, TRANSIT_Z)
+        traj, end = transit(waypoints, 1.0, arm.rated_speeds, arm.rated_accelerations)
+        ts = np.linspace(1.0, end, 400)
+        speed = np.max(np.abs([traj.EvalDerivative(t, 1)[:, 0] for t in ts]), axis=0)
+        accel = np.max(np.abs([traj.EvalDerivative(t, 2)[:, 0] for t in ts]), axis=0)
+        assert np.all(speed <= TRANSIT_SPEED_SHARE * arm.rated_speeds * 1.02), arm.name
+        assert np.all(accel <= TRANSIT_SPEED_SHARE * arm.rated_accelerations * 1.05), arm.name
+        np.testing.assert_allclose(traj.value(end)[:, 0], q_to, atol=1e-9)
+        # Without the acceleration limits the same transit is faster: they bind.
+        assert transit(waypoints, 1.0, arm.rated_speeds)[1] <= end

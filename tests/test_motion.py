@@ -172,21 +172,21 @@ def _integrator_lag(arm, s):
     return worst, worst_angle
 
 
-def test_a_move_differential_ik_cannot_follow_gets_another_jaw_plan(tiago):
-    """TIAGo turning a cup where it stands, from a branch with its wrist roll near its limit:
-    IK finds every pose of the first jaw plan, but differential IK drives the wrist roll into
-    its limit and sticks, 0.6 rad short of the turn. schedule_move rolls each plan out
-    (motion.schedule.tracks) and takes one the integrator follows; the rollout agrees with the
-    integrator itself on both."""
+def test_a_move_differential_ik_cannot_follow_is_slowed_or_replaced_until_it_can(tiago):
+    """TIAGo turning a cup where it stands, from a branch with its wrist roll near its limit.
+    The IK chain of every jaw plan now runs on to the retreat (the plan that drove the wrist
+    roll into its limit there is no longer offered); at full pace differential IK still lags
+    the one left, and schedule_move slows it until the rollout (motion.schedule.tracks)
+    follows it. The rollout agrees with Drake's integrator on both."""
     move = Move(0, "cup", "tiago", (-0.3, 0.25, 1.049), (-0.2997, 0.2496, 6.2792), False)
     q_near_limit = np.array([0.285, 0.087, 1.021, -0.969, 2.169, 0.898, -0.76, 2.024])
     g = move_geometry(move.label, move.pick, move.place)
-    first = _schedule(move, g, next(move_jaw_plans(move.label, move.pick, move.place, tiago,
-                                                   q_near_limit, g)), 0.0)
-    assert not tracks(tiago, first)
-    assert _integrator_lag(tiago, first)[1] > 0.3
+    plan = next(move_jaw_plans(move.label, move.pick, move.place, tiago, q_near_limit, g))
+    fast = _schedule(move, g, plan, 0.0, 1.0, tiago)
+    assert not tracks(tiago, fast)
+    assert _integrator_lag(tiago, fast)[0] > 0.005
     chosen = schedule_move(move, tiago, 0.0, q_near_limit)
-    assert chosen.tracked and tracks(tiago, chosen)
+    assert chosen.tracked and tracks(tiago, chosen) and chosen.end > fast.end
     worst, worst_angle = _integrator_lag(tiago, chosen)
     assert worst < 0.005 and worst_angle < 0.02
 
@@ -234,3 +234,28 @@ def test_reach_answers_for_points_and_objects_alike(ur3):
     assert not reach.point_reachable((0.45, 0.3))  # the far corner, 0.86 m from the shoulder
     assert reach.arms_for("knife", (0.06, -0.12, 2.0)) == ["ur3"]
     assert reach.arms_for("knife", (0.45, 0.3, 0.0)) == []
+
+
+def test_every_segment_of_a_schedule_is_smooth_and_within_the_speed_limit(ur3):
+    from rearrange_drake.motion.schedule import SPEED
+    s = schedule_move(KNIFE_MOVE, ur3, 0.0, ur3.home)
+    traj = s.pose_trajectory()
+    ts = np.linspace(0.0, s.end, 4000)
+    p = np.array([traj.GetPose(t).translation() for t in ts])
+    v = np.linalg.norm(np.diff(p, axis=0), axis=1) / np.diff(ts)
+    assert v.max() <= SPEED * 1.01
+    for t in (s.width_times[1], s.width_times[2], s.end):  # at rest at each checkpoint
+        k = int(np.searchsorted(ts, t))
+        assert v[max(k - 2, 0):k].max() < 0.1 * SPEED
+
+
+def test_ik_keeps_tiagos_slow_torso_where_it_is(tiago):
+    """TIAGo's torso moves at 0.07 m/s, its arm joints at about 2 rad/s: of the postures that
+    reach a pose, IK takes one that leaves the torso where the seed has it."""
+    from rearrange_drake.motion.arm_model import motion_weights
+    weights = motion_weights(tiago)
+    assert weights[0] > 100 * weights[1:].max()
+    q = solve_top_down(tiago, [-0.1, 0.15, TABLE_HEIGHT + 0.1], 0.4, tiago.home)
+    for xy in ([0.05, 0.1], [-0.2, 0.2], [0.1, 0.05]):
+        q_next = solve_top_down(tiago, [*xy, TABLE_HEIGHT + 0.1], 0.4, q)
+        assert q_next is not None and abs(q_next[0] - q[0]) < 0.01, xy

@@ -134,7 +134,7 @@ class Executor:
         q_now = r.arms[arm].q
         pose, q_park = park_target(model, self.park_poses[arm], q_now, self.hides_table)
         joint, joint_end = transit(transit_waypoints(model, q_now, q_park, TRANSIT_Z), t,
-                                   model.plant.GetVelocityUpperLimits())
+                                   model.rated_speeds, model.rated_accelerations)
         ex = ex.with_command(arm, ArmCommand(joint, math.inf, hold_pose(pose, joint_end),
                                              constant_width(t)))
         parked = tuple(a for a in ex.parked if a != arm) + (arm,)
@@ -234,7 +234,7 @@ class Executor:
             rest = tuple(m for m in ex.queue if m.object_index != move.object_index)
             return dc.replace(ex, skipped=ex.skipped + (skipped,), queue=rest)
         joint, joint_end = transit(transit_waypoints(model, q_now, schedule.q_above, TRANSIT_Z),
-                                   t, model.plant.GetVelocityUpperLimits())
+                                   t, model.rated_speeds, model.rated_accelerations)
         schedule = schedule.shifted(joint_end)  # the Cartesian part starts after the transit
         command = ArmCommand(joint, joint_end, schedule.pose_trajectory(),
                              schedule.width_trajectory())

@@ -7,6 +7,7 @@ reads from the robot at an update. `execution.executor.Executor.step` maps one t
 
 import dataclasses as dc
 import enum
+import math
 
 import numpy as np
 from pydrake.math import RigidTransform
@@ -20,8 +21,9 @@ UPDATE_PERIOD = 0.02  # s between two steps of the loop
 EMPTY_GRASP = 0.003  # m: jaws this close after a lift hold nothing
 SETTLED_SPEED = 0.02  # rad/s: joints slower than this are still, the camera may look
 MAX_SETTLE = 5.0  # s waited at most for that after a park
-TRANSIT_SPEED_SHARE = 0.4  # of each joint's rated speed, in joint-space transits
-MIN_TRANSIT = 1.0  # s
+TRANSIT_SPEED_SHARE = 0.8  # of each joint's rated speed (and acceleration) in transits
+MIN_TRANSIT = 0.5  # s
+TRANSIT_SAMPLES = 200  # points a transit's speeds and accelerations are checked at
 ARRIVAL_TOLERANCE = 0.0015  # m: at a checkpoint the fingertips must be this close to the command
 MAX_WAIT = 3.0  # s a move is held back, in all, at most
 CHECKPOINT_WINDOW = 1.5 * UPDATE_PERIOD  # s after a checkpoint in which an update still sees it
@@ -143,17 +145,34 @@ def constant_width(t: float, width: float = GRIPPER.stroke) -> PiecewisePolynomi
     return PiecewisePolynomial.ZeroOrderHold([t, t + 1.0], np.array([[width, width]]))
 
 
-def transit(waypoints, t0: float, v_max) -> tuple[PiecewisePolynomial, float]:
-    """A smooth joint-space move through waypoints (zero end velocities), each leg at most
-    TRANSIT_SPEED_SHARE of the rated joint speeds v_max, and its end time."""
-    times = [t0]
-    for a, b in zip(waypoints, waypoints[1:]):
-        times.append(times[-1] + max(MIN_TRANSIT / 2, float(
-            np.max(np.abs(b - a) / (TRANSIT_SPEED_SHARE * v_max)))))
-    traj = PiecewisePolynomial.CubicWithContinuousSecondDerivatives(
+def transit(waypoints, t0: float, v_max, a_max=None) -> tuple[PiecewisePolynomial, float]:
+    """A smooth joint-space move through waypoints (zero end velocities) and its end time:
+    each leg timed for TRANSIT_SPEED_SHARE of the rated joint speeds v_max, then the whole
+    slowed (time-scaled) until, sampled, no joint exceeds that share of v_max or of its
+    rated acceleration a_max (test_execution: test_a_transit_keeps_to_the_rated_speeds_...)."""
+    v = TRANSIT_SPEED_SHARE * np.asarray(v_max, float)
+    a = None if a_max is None else TRANSIT_SPEED_SHARE * np.asarray(a_max, float)
+    times = [0.0]
+    for q0, q1 in zip(waypoints, waypoints[1:]):
+        step = np.abs(np.asarray(q1) - np.asarray(q0))
+        leg = max(MIN_TRANSIT / 2, float(np.max(step / v)))
+        if a is not None:  # a rest-to-rest cubic peaks at 6 step / leg^2
+            leg = max(leg, float(np.max(np.sqrt(6 * step / a))))
+        times.append(times[-1] + leg)
+    if a is not None:  # the spline through the legs, checked and slowed as a whole
+        traj = _spline(times, waypoints)
+        ts = np.linspace(0.0, times[-1], TRANSIT_SAMPLES)
+        speed = np.max(np.abs(np.column_stack([traj.EvalDerivative(t, 1) for t in ts])), axis=1)
+        accel = np.max(np.abs(np.column_stack([traj.EvalDerivative(t, 2) for t in ts])), axis=1)
+        scale = max(1.0, float(np.max(speed / v)), math.sqrt(float(np.max(accel / a))))
+        times = [scale * t for t in times]
+    return _spline([t0 + t for t in times], waypoints), t0 + times[-1]
+
+
+def _spline(times, waypoints) -> PiecewisePolynomial:
+    return PiecewisePolynomial.CubicWithContinuousSecondDerivatives(
         times, np.column_stack(waypoints), np.zeros(len(waypoints[0])),
         np.zeros(len(waypoints[0])))
-    return traj, times[-1]
 
 
 def due_checkpoint(schedule: MoveSchedule, t: float, waited: float) -> float | None:

@@ -53,6 +53,15 @@ class ArmModel:
     def upper(self) -> np.ndarray:
         return self.limits[1]
 
+    @property
+    def rated_speeds(self) -> np.ndarray:
+        """Per joint, its rated speed (the model's velocity limit; rad/s or m/s)."""
+        return self.plant.GetVelocityUpperLimits()
+
+    @property
+    def rated_accelerations(self) -> np.ndarray:
+        return np.asarray(self.kind.rated_accelerations(self.rated_speeds), float)
+
     def table_clearance(self, q) -> float:
         """How far above the table top the lowest surface sample over it, of the bodies in
         table_bodies, is (inf when none is over it; parts under the top do not count)."""
@@ -256,6 +265,15 @@ def top_down_rotation(closing_yaw: float) -> RotationMatrix:
     return RotationMatrix(np.column_stack([np.cross(y, z), y, z]))
 
 
+def motion_weights(arm: ArmModel) -> np.ndarray:
+    """Per joint, how much IK's pull towards its seed weighs moving it: the square of the time
+    a unit of it takes at its rated speed, relative to the fastest joint's, so of the postures
+    that reach a pose IK prefers the one the arm gets to soonest (TIAGo's torso, 0.07 m/s,
+    moves only where the arm needs it: test_motion: test_ik_keeps_tiagos_slow_torso_where_...)."""
+    v = np.asarray(arm.rated_speeds, float)
+    return (float(np.max(v)) / v) ** 2
+
+
 def solve_ik(arm: ArmModel, X_WG: RigidTransform, q_seed, position_tol: float = 1e-4,
              angle_tol: float = 2e-3) -> np.ndarray | None:
     """Joint positions putting the grasp frame at X_WG within tolerance, or None.
@@ -273,7 +291,7 @@ def solve_ik(arm: ArmModel, X_WG: RigidTransform, q_seed, position_tol: float = 
     lower, upper = arm.lower + arm.margins, arm.upper - arm.margins
     prog.AddBoundingBoxConstraint(lower, upper, q)
     seed = np.clip(np.asarray(q_seed, float), lower, upper)
-    prog.AddQuadraticErrorCost(np.eye(len(seed)) * 0.01, seed, q)
+    prog.AddQuadraticErrorCost(np.diag(motion_weights(arm)) * 0.01, seed, q)
     prog.SetInitialGuess(q, seed)
     result = Solve(prog)
     if not result.is_success():

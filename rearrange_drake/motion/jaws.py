@@ -45,6 +45,14 @@ class JawPlan:
     pick_yaw: float  # jaw closing direction at the pick (world)
     turn: float  # how far the jaws (and the object) turn on the way, signed, may exceed pi
     q_above: np.ndarray  # joints above the pick on the branch the whole move stays on
+    # Per joint, how far it travels (summed |dq| along the IK chain) in each part of the move:
+    # the descent to the grasp, the lift, the carry, the descent to the place, the retreat
+    # (SEGMENTS):
+    # what the schedule's timing must give the joints time for (motion.schedule).
+    joint_travel: tuple = ()
+
+
+SEGMENTS = ("descend", "lift", "carry", "place", "retreat")
 
 
 
@@ -93,8 +101,9 @@ def jaw_plans(pick_yaw: float, place_yaw: float, arm, pick_xyz, place_xyz, path_
     The jaws are symmetric (two closing directions at the pick) and the object's yaw change can
     be made turning either way round (turn or turn - 2 pi sign(turn)). For each of the four, IK
     is solved along the move (down to the grasp, up to carry height, along the carry, down to
-    the place) at poses CHECK_STEP apart, each seeded from the one before (with `held`, the
-    object's box kept HELD_CLEARANCE from the arm's own links from the grasp on), from up to
+    the place, back up to the retreat) at poses CHECK_STEP apart, each seeded from the one
+    before (with `held`, the object's box kept HELD_CLEARANCE from the arm's own links from
+    the grasp to the place), from up to
     MAX_BRANCHES IK solutions above the pick (the seed's branch first: a turn one elbow or
     wrist configuration cannot make, another often can); each option with no joint jump over
     MAX_JOINT_STEP is given (a wrist with +-120 degrees of roll cannot always turn the short
@@ -110,22 +119,25 @@ def jaw_plans(pick_yaw: float, place_yaw: float, arm, pick_xyz, place_xyz, path_
         a = pick_yaw + math.pi / 2 + flip
         options = []  # (turn, the poses checked along the move), independent of the branch
         for turn in turns:
-            poses = _vertical(pick_xyz, z + approach, z, a)
-            held_from = len(poses) - 1  # the grasp on
-            poses += _vertical(pick_xyz, z, z + carry, a)
+            parts = [_vertical(pick_xyz, z + approach, z, a), _vertical(pick_xyz, z, z + carry, a)]
             n = max(2, math.ceil(max(length / CHECK_STEP, abs(turn) / CHECK_TURN)))
+            carry_poses = []
             for u in np.linspace(0.0, 1.0, n + 1)[1:]:
                 xy = [np.interp(u, progress, path_xy[:, k]) for k in range(2)]
-                poses.append(_top_down(xy, z + carry, a + u * turn))
-            poses += _vertical(place_xyz, z + carry, z, a + turn)
-            options.append((turn, poses))
-        carried = (held, flip, held_from) if held is not None else None
+                carry_poses.append(_top_down(xy, z + carry, a + u * turn))
+            parts += [carry_poses, _vertical(place_xyz, z + carry, z, a + turn),
+                      _vertical(place_xyz, z, z + approach, a + turn)]
+            options.append((turn, parts))
         branches = ik_branches(arm, _top_down(pick_xyz, z + approach, a), q_seed, MAX_JOINT_STEP)
         # Lazily: a later branch is solved only when the ones before fail.
         for q_above in itertools.islice(branches, MAX_BRANCHES):
-            for turn, poses in options:
-                if _follows(arm, poses, q_above, carried):
-                    yield JawPlan(a, turn, q_above)
+            for turn, parts in options:
+                poses = [pose for part in parts for pose in part]
+                span = (len(parts[0]) - 1, len(poses) - len(parts[-1]))  # the grasp to the place
+                carried = (held, flip, *span) if held is not None else None
+                chain = _follows(arm, poses, q_above, carried)
+                if chain is not None:
+                    yield JawPlan(a, turn, q_above, _travel(q_above, chain, parts))
 
 
 @dc.dataclass(frozen=True)
@@ -214,21 +226,36 @@ def _vertical(xy, z0: float, z1: float, yaw: float) -> list:
 
 
 
-def _follows(arm, poses, q_start, carried=None) -> bool:
-    """Whether IK finds every pose in turn, each close (in joints) to the one before, with
-    the arm clear of the table top and, with carried = (held box, flip, index of the first
-    pose it is held at), clear of the object it holds."""
-    q = q_start
+def _follows(arm, poses, q_start, carried=None) -> list | None:
+    """The joints IK finds for every pose in turn, each close (in joints) to the one before,
+    with the arm clear of the table top and, with carried = (held box, flip, index of the
+    first pose it is held at, of the first it no longer is), clear of the object it holds;
+    None where that fails."""
+    q, chain = q_start, []
     for k, pose in enumerate(poses):  # bounded by the poses
         q_next = solve_ik(arm, pose, q)
         if (q_next is None or np.max(np.abs(q_next - q)) > MAX_JOINT_STEP
                 or arm.table_clearance(q_next) < ARM_TABLE_CLEARANCE):
-            return False
-        if (carried is not None and k >= carried[2]
+            return None
+        if (carried is not None and carried[2] <= k < carried[3]
                 and held_clearance(arm, q_next, pose, carried[0], carried[1]) < HELD_CLEARANCE):
-            return False
+            return None
+        chain.append(q_next)
         q = q_next
-    return True
+    return chain
+
+
+def _travel(q_start, chain: list, parts: list) -> tuple:
+    """Per part of the move (SEGMENTS), each joint's summed |dq| along the chain."""
+    out, k, q = [], 0, np.asarray(q_start, float)
+    for part in parts:
+        travel = np.zeros(len(q))
+        for q_next in chain[k:k + len(part)]:
+            travel += np.abs(q_next - q)
+            q = q_next
+        out.append(travel)
+        k += len(part)
+    return tuple(out)
 
 
 def carry_height(pick_xy, place_xy) -> float:

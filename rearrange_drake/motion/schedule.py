@@ -6,28 +6,33 @@ import dataclasses as dc
 import itertools
 
 import numpy as np
-from pydrake.math import RigidTransform
+from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.trajectories import PiecewisePolynomial, PiecewisePose
 
 from rearrange_drake.models import load_catalogue
 from rearrange_drake.motion.arm_model import DIFF_IK_PERIOD, diff_ik_parameters, top_down_rotation
-from rearrange_drake.motion.jaws import (APPROACH, RELEASE_MARGIN, JawPlan, MoveGeometry,
-                                         arc_fraction, jaw_opening, move_geometry,
-                                         move_jaw_plans)
+from rearrange_drake.motion.jaws import (APPROACH, RELEASE_MARGIN, SEGMENTS, JawPlan,
+                                         MoveGeometry, arc_fraction, jaw_opening,
+                                         move_geometry, move_jaw_plans)
 
 PLACE_CLEARANCE = 0.002  # released this much above where it was picked from the table
-SPEED = 0.18  # m/s of the fingertips
-TURN_RATE = 1.0  # rad/s
-MIN_SEGMENT = 0.4  # s
+SPEED = 0.5  # m/s the fingertips' peak speed: every segment is a minimum-jerk motion
+TURN_RATE = 3.0  # rad/s the jaws' peak turn rate
+MIN_SEGMENT = 0.2  # s
 MIN_JERK_PEAK = 1.875  # peak over mean speed of a minimum-jerk profile
+SEGMENT_KEYS = 12  # keyframes of a straight segment's minimum-jerk profile
 SET_DOWN_HEIGHT = 0.02  # m: descents slow down this high above the grasp and the release
 SET_DOWN_SLOWDOWN = 2.0  # and takes this many times its usual duration from there
-GRIP_TIME = 0.8  # s to close, or open, with the arm still
-JAW_MOVE_TIME = 0.4  # s: each change of the jaw command is a smooth step this long, at rest at
+GRIP_TIME = 0.4  # s to close, or open, with the arm still
+JAW_MOVE_TIME = 0.3  # s: each change of the jaw command is a smooth step this long, at rest at
 # both ends (within GRIP_TIME): a jump kicks the fingers open past the release width
 # (test_grasp: test_jaws_let_go_without_opening_past_the_release_width)
+JOINT_SPEED_SHARE = 0.5  # of each joint's rated speed a segment's timing plans for (at its
+# minimum-jerk peak): differential IK may use VELOCITY_SHARE, the rest is room to track
 TRACK_TOLERANCE = 0.002  # m: differential IK, rolled out, comes this close at each checkpoint
 TRACK_ANGLE_TOLERANCE = 0.02  # rad
+TRACK_PATH_TOLERANCE = 0.005  # m: and this close everywhere between them
+LAG_CHECK_STEPS = 20  # differential IK steps (0.1 s) between two looks at the lag
 
 
 @dc.dataclass
@@ -67,42 +72,57 @@ class MoveSchedule:
 
 
 
-def _duration(a: RigidTransform, b: RigidTransform) -> float:
+def _duration(a: RigidTransform, b: RigidTransform, pace: float = 1.0) -> float:
+    """A minimum-jerk straight motion from a to b peaking at SPEED and TURN_RATE (divided by
+    pace)."""
     dist = float(np.linalg.norm(b.translation() - a.translation()))
     turn = float(a.rotation().InvertAndCompose(b.rotation()).ToAngleAxis().angle())
-    return max(MIN_SEGMENT, dist / SPEED, turn / TURN_RATE)
+    return pace * max(MIN_SEGMENT, MIN_JERK_PEAK * max(dist / SPEED, turn / TURN_RATE))
+
+
+def _straight(keys: list, times: list, end: RigidTransform, duration: float) -> None:
+    """Appends a straight motion from the last key to `end`, at rest at both ends: SEGMENT_KEYS
+    keyframes equally spaced in time along a minimum-jerk profile of `duration` (the pose
+    schedule interpolates linearly between them, so equal times keep the speed near the ends
+    close to the profile's, nearly zero)."""
+    start, t0 = keys[-1], times[-1]
+    p0, p1 = start.translation(), end.translation()
+    q0, q1 = start.rotation().ToQuaternion(), end.rotation().ToQuaternion()
+    for tau in np.linspace(0.0, 1.0, SEGMENT_KEYS + 1)[1:]:
+        u = float(_min_jerk(tau))
+        keys.append(end if tau >= 1 else RigidTransform(RotationMatrix(q0.slerp(u, q1)),
+                                                        (1 - u) * p0 + u * p1))
+        times.append(t0 + float(tau) * duration)
 
 
 def _min_jerk(tau: np.ndarray) -> np.ndarray:
     return tau ** 3 * (10 - 15 * tau + 6 * tau ** 2)
 
 
-def _carry_duration(path, turn: float) -> float:
+def _carry_duration(path, turn: float, pace: float = 1.0) -> float:
     """Long enough that neither the fingertips' peak speed nor the jaws' peak turn rate
-    exceeds its limit (a minimum-jerk profile peaks at 1.875 times its mean)."""
+    exceeds its limit (a minimum-jerk profile peaks at 1.875 times its mean; pace as in
+    _duration)."""
     length = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
-    return max(MIN_SEGMENT, MIN_JERK_PEAK * max(length / SPEED, turn / TURN_RATE))
+    return pace * max(MIN_SEGMENT, MIN_JERK_PEAK * max(length / SPEED, turn / TURN_RATE))
 
 
-def _carry_phases(progress: np.ndarray, duration: float) -> np.ndarray:
-    """Times (from the carry's start) at which a minimum-jerk motion reaches each share of the
-    path: strictly increasing, 0 at the start and `duration` at the end."""
-    grid = np.linspace(0.0, 1.0, 2001)
-    tau = np.interp(progress, _min_jerk(grid), grid)
-    tau = np.maximum.accumulate(tau + np.arange(len(tau)) * 1e-6)  # strictly increasing
-    return duration * tau / tau[-1]
-
-
-def _descend(keys: list, times: list, near: RigidTransform, end: RigidTransform) -> None:
+def _descend(keys: list, times: list, near: RigidTransform, end: RigidTransform,
+             pace: float, joint_time: float = 0.0) -> None:
     """Appends a descent from the last key to `end` through `near` (SET_DOWN_HEIGHT above
-    it), the last part SET_DOWN_SLOWDOWN times slower."""
-    times.append(times[-1] + _duration(keys[-1], near))
-    keys.append(near)
-    times.append(times[-1] + SET_DOWN_SLOWDOWN * _duration(near, end))
-    keys.append(end)
+    it), the last part SET_DOWN_SLOWDOWN times slower; the whole at least joint_time * pace,
+    shared by length."""
+    start = keys[-1].translation()
+    share = float(np.linalg.norm(near.translation() - start) /
+                  max(np.linalg.norm(end.translation() - start), 1e-9))
+    _straight(keys, times, near, max(_duration(keys[-1], near, pace),
+                                     pace * share * joint_time))
+    _straight(keys, times, end, max(SET_DOWN_SLOWDOWN * _duration(near, end, pace),
+                                    pace * (1 - share) * joint_time))
 
 
-MAX_ROLLOUTS = 4  # jaw plans rolled out at most per move
+MAX_ROLLOUTS = 4  # jaw plans rolled out at most per move and pace
+PACES = (1.0, 1.6, 2.5, 4.0)  # a move's durations scaled by these in turn until one tracks
 
 
 def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
@@ -111,42 +131,70 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
     (at most MAX_ROLLOUTS), the first whose schedule differential IK follows (`tracks`), else
     the first: IK finds each pose afresh, differential IK only moves along the Jacobian and can
     run a joint into its limit on a branch IK found
-    (test_motion: test_a_move_differential_ik_cannot_follow_gets_another_jaw_plan)."""
+    (test_motion: test_a_move_differential_ik_cannot_follow_gets_another_jaw_plan); each plan
+    first at full speed, then slower (PACES: near its joint limits an arm cannot follow the
+    full speed: test_motion: test_tiagos_differential_ik_follows_a_move_near_its_joint_limits);
+    none followed, the first plan at the slowest pace, marked untracked."""
     g = move_geometry(move.label, move.pick, move.place, move.table_height)
-    first = None
-    plans = move_jaw_plans(move.label, move.pick, move.place, arm, q_seed, g)
-    for jaws in itertools.islice(plans, MAX_ROLLOUTS):
-        schedule = _schedule(move, g, jaws, t0)
-        if tracks(arm, schedule):
-            return schedule
-        first = first or dc.replace(schedule, tracked=False)
-    return first
+    plans = list(itertools.islice(move_jaw_plans(move.label, move.pick, move.place, arm,
+                                                 q_seed, g), MAX_ROLLOUTS))
+    for pace in PACES:  # bounded: len(PACES) x MAX_ROLLOUTS rollouts
+        for jaws in plans:
+            schedule = _schedule(move, g, jaws, t0, pace, arm)
+            if tracks(arm, schedule):
+                return schedule
+    return dc.replace(_schedule(move, g, plans[0], t0, PACES[-1], arm), tracked=False) \
+        if plans else None
 
 
 def tracks(arm, schedule: MoveSchedule) -> bool:
     """Whether Drake's differential IK, run as execution runs it (diff_ik_parameters, every
     DIFF_IK_PERIOD along the schedule's poses from its q_above: the integrator's own state is
     open loop), stays within TRACK_TOLERANCE and TRACK_ANGLE_TOLERANCE of the schedule at its
-    checkpoints (the jaws closing and opening, the end). Bounded by the schedule's duration."""
+    checkpoints (the jaws closing and opening, the end), and within TRACK_PATH_TOLERANCE of
+    it everywhere in between (looked at every LAG_CHECK_STEPS steps: what the planner checked
+    for clearance is the commanded path). Bounded by the schedule's duration."""
     params = diff_ik_parameters(arm)
     poses = schedule.pose_trajectory()
     checks = sorted({*schedule.width_times[1:], schedule.end})
-    q, t = np.asarray(schedule.q_above, float), schedule.times[0]
+    q, t, steps = np.asarray(schedule.q_above, float), schedule.times[0], 0
     for check in checks:
         while t < check:
             t = min(check, t + DIFF_IK_PERIOD)
             q_next = arm.diff_ik_step(q, poses.GetPose(t), params)
             q = q if q_next is None else q_next  # stuck: the integrator holds its joints
-        X, X_desired = arm.grasp_pose(q), poses.GetPose(check)
-        if (np.linalg.norm(X.translation() - X_desired.translation()) > TRACK_TOLERANCE or
-                (X.rotation().inverse() @ X_desired.rotation()).ToAngleAxis().angle()
-                > TRACK_ANGLE_TOLERANCE):
+            steps += 1
+            if steps % LAG_CHECK_STEPS == 0 and _lag(arm, q, poses.GetPose(t))[0] > \
+                    TRACK_PATH_TOLERANCE:
+                return False
+        position, angle = _lag(arm, q, poses.GetPose(check))
+        if position > TRACK_TOLERANCE or angle > TRACK_ANGLE_TOLERANCE:
             return False
     return True
 
 
-def _schedule(move, g: MoveGeometry, jaws: JawPlan, t0: float) -> MoveSchedule:
-    """The move's timed poses and jaw widths for jaw plan `jaws`, from t0."""
+def _lag(arm, q, X_desired: RigidTransform) -> tuple[float, float]:
+    """How far (m, rad) the grasp frame at q is from X_desired."""
+    X = arm.grasp_pose(q)
+    return (float(np.linalg.norm(X.translation() - X_desired.translation())),
+            float((X.rotation().inverse() @ X_desired.rotation()).ToAngleAxis().angle()))
+
+
+def _joint_time(arm, jaws: JawPlan, segment: str) -> float:
+    """The least time (s) a segment of the move takes for its joints' travel (the jaw plan's
+    IK chain) at JOINT_SPEED_SHARE of their rated speeds, as a minimum-jerk motion; 0 without
+    an arm or a chain."""
+    if arm is None or not jaws.joint_travel:
+        return 0.0
+    travel = jaws.joint_travel[SEGMENTS.index(segment)]
+    return MIN_JERK_PEAK * float(np.max(travel / (JOINT_SPEED_SHARE * arm.rated_speeds)))
+
+
+def _schedule(move, g: MoveGeometry, jaws: JawPlan, t0: float, pace: float = 1.0,
+              arm=None) -> MoveSchedule:
+    """The move's timed poses and jaw widths for jaw plan `jaws`, from t0: each segment as
+    long as its Cartesian speed limits and (given the arm) its joints' travel ask, every
+    duration then scaled by pace (the grip and release times too)."""
     pick_xy, place_xy, z, path, carry = g.pick_xy, g.place_xy, g.z, g.path, g.carry
     a, turn = jaws.pick_yaw, jaws.turn
     r_pick, r_place = top_down_rotation(a), top_down_rotation(a + turn)
@@ -155,31 +203,35 @@ def _schedule(move, g: MoveGeometry, jaws: JawPlan, t0: float) -> MoveSchedule:
     # in fast lags its command, and jaws closing while the fingertips still descend drag a
     # flat object's sides down and tip it in the grasp.
     keys, times = [up(pick_xy, APPROACH, r_pick)], [t0]
-    _descend(keys, times, up(pick_xy, SET_DOWN_HEIGHT, r_pick), up(pick_xy, 0.0, r_pick))
+    _descend(keys, times, up(pick_xy, SET_DOWN_HEIGHT, r_pick), up(pick_xy, 0.0, r_pick), pace,
+             _joint_time(arm, jaws, "descend"))
     t_close = times[-1]
     keys.append(keys[-1])
-    times.append(t_close + GRIP_TIME)
+    times.append(t_close + pace * GRIP_TIME)
     lift = up(pick_xy, carry, r_pick)
-    keys.append(lift)
-    times.append(times[-1] + _duration(keys[-2], lift))
+    _straight(keys, times, lift, max(_duration(keys[-1], lift, pace),
+                                     pace * _joint_time(arm, jaws, "lift")))
     t_lift = times[-1]
     # Carry: the LfD path at carry height, timed as one smooth motion (at rest at both ends),
     # the jaws turning with the distance covered, the way plan_jaws checked.
     progress = arc_fraction(path)
-    phases = _carry_phases(progress, _carry_duration(path, abs(turn)))
+    duration = max(_carry_duration(path, abs(turn), pace), pace * _joint_time(arm, jaws, "carry"))
     t_carry = times[-1]
-    for xy, u, tau in zip(path[1:], progress[1:], phases[1:]):
-        keys.append(up(xy, carry, top_down_rotation(a + float(u) * turn)))
-        times.append(t_carry + tau)
+    for tau in np.linspace(0.0, 1.0, max(SEGMENT_KEYS, len(path)) + 1)[1:]:
+        u = float(_min_jerk(tau))  # equal times: the speed near the ends is the profile's
+        xy = [np.interp(u, progress, path[:, k]) for k in range(2)]
+        keys.append(up(xy, carry, top_down_rotation(a + u * turn)))
+        times.append(t_carry + float(tau) * duration)
     place = up(place_xy, PLACE_CLEARANCE, r_place)
     # The last centimetres slowly: a long object swinging in the jaws settles before it touches.
-    _descend(keys, times, up(place_xy, PLACE_CLEARANCE + SET_DOWN_HEIGHT, r_place), place)
+    _descend(keys, times, up(place_xy, PLACE_CLEARANCE + SET_DOWN_HEIGHT, r_place), place,
+             pace, _joint_time(arm, jaws, "place"))
     t_open = times[-1]
     keys.append(place)
-    times.append(t_open + GRIP_TIME)
+    times.append(t_open + pace * GRIP_TIME)
     retreat = up(place_xy, APPROACH, r_place)
-    keys.append(retreat)
-    times.append(times[-1] + _duration(place, retreat))
+    _straight(keys, times, retreat, max(_duration(place, retreat, pace),
+                                        pace * _joint_time(arm, jaws, "retreat")))
     width = load_catalogue()[move.label].grasp.width
     opening = move.opening if move.opening is not None else jaw_opening(move.label, move.pick)
     release = min(opening, width + RELEASE_MARGIN)
