@@ -147,6 +147,8 @@ class Move:
     buffer: bool  # a temporary spot that breaks a cycle; the object moves on later
     opening: float | None = None  # jaw opening at the pick (m), narrowed beside neighbours;
     # None: the class's default (motion.jaws.jaw_opening)
+    release: float | None = None  # jaw opening to let go at the place (m), narrowed beside
+    # the neighbours standing there then; None: the class's default (motion.jaws)
     table_height: float | None = None  # m: the table top as observed; None: the nominal one
 
 

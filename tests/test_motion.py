@@ -259,3 +259,17 @@ def test_ik_keeps_tiagos_slow_torso_where_it_is(tiago):
     for xy in ([0.05, 0.1], [-0.2, 0.2], [0.1, 0.05]):
         q_next = solve_top_down(tiago, [*xy, TABLE_HEIGHT + 0.1], 0.4, q)
         assert q_next is not None and abs(q_next[0] - q[0]) < 0.01, xy
+
+
+def test_the_jaws_let_go_narrower_beside_a_neighbour():
+    from rearrange_drake.motion.jaws import MIN_RELEASE_MARGIN, release_opening
+    width = load_catalogue()["fork"].grasp.width
+    fork = (0.0, 0.0, 0.0)  # along x: the fingers open along y
+    assert release_opening("fork", fork) == pytest.approx(width + RELEASE_MARGIN)
+    # A knife set 3.8 cm beside it (a tight row): the fingers open only as far as keeps them
+    # FINGER_CLEARANCE off it.
+    knife = obb_corners([-0.03, 0.038], load_catalogue()["knife"].footprint(), 0.0)
+    opening = release_opening("fork", fork, [knife])
+    assert width + MIN_RELEASE_MARGIN <= opening < width + RELEASE_MARGIN
+    assert not any(obbs_overlap(f, knife, FINGER_CLEARANCE)
+                   for f in finger_footprints("fork", fork, opening))

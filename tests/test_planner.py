@@ -8,7 +8,7 @@ import pytest
 from conftest import observed, scene
 from rearrange_drake.geometry import obb_corners, obbs_overlap
 from rearrange_drake.models import load_catalogue
-from rearrange_drake.motion.jaws import JAW_MARGIN
+from rearrange_drake.motion.jaws import JAW_MARGIN, RELEASE_MARGIN
 from rearrange_drake.motion.reach import Reach
 from rearrange_drake.planning.planner import _footprint, make_plan, palm_clear, regrasp_yaw
 from rearrange_drake.scene import GoalScene, GoalSlot
@@ -100,6 +100,17 @@ def test_a_plan_narrows_the_jaws_beside_what_stands_there_when_the_move_starts(u
     by_object = {m.object_index: m for m in plan.moves}
     assert by_object[0].opening < 0.02 + JAW_MARGIN  # its twin lies 4 cm beside it
     assert by_object[2].opening == pytest.approx(0.02 + JAW_MARGIN)  # room all round
+    # And to let go: the twin stands where fork 0 is put down only if the order says so.
+    for move in plan.moves:
+        assert move.release is not None and move.release <= 0.02 + RELEASE_MARGIN
+
+
+def test_a_plan_lets_go_narrower_beside_what_stands_at_the_place(ur3):
+    objects = [observed(0, "fork", (-0.15, -0.2), 0.0), observed(1, "knife", (0.0, -0.12), 0.0)]
+    slots = [GoalSlot("fork", (0.0, -0.155), 0.0), GoalSlot("knife", (0.0, -0.12), 0.0)]
+    obs, goal = scene(objects, slots, [0, 1])
+    (move,) = make_plan(obs, goal, Reach([ur3])).moves  # the knife is already tidy
+    assert move.label == "fork" and move.release < 0.02 + RELEASE_MARGIN
 
 
 def test_an_object_no_arm_can_carry_to_its_buffer_stays_and_the_others_keep_off_it(

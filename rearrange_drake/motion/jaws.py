@@ -29,7 +29,8 @@ TURN_LIFT = 0.03  # m: an object turned where it stands is lifted only this much
 JAW_MARGIN = 0.03  # m: around an object the jaws open only its grasp width plus this, so the
 # fingers do not come down on a neighbour a tidy layout placed a few centimetres away
 RELEASE_MARGIN = 0.012  # m: to let go the jaws open only this much wider than the object, so a
-# finger does not push the neighbour a tidy layout placed beside it
+# finger does not push the neighbour a tidy layout placed beside it ...
+MIN_RELEASE_MARGIN = 0.004  # ... and down to this beside a neighbour closer than that
 FINGER_CLEARANCE = 0.003  # m: a finger coming down keeps this far from a neighbour's footprint
 OPENING_STEP = 0.003  # m: openings tried from width + JAW_MARGIN down to width + RELEASE_MARGIN
 ARM_TABLE_CLEARANCE = 0.01  # m: the arm's links (not the gripper) stay this far above the top
@@ -201,12 +202,26 @@ def jaw_opening(label: str, pose, others=()) -> float:
     """How wide the jaws open to pick a `label` object at pose (x, y, yaw): its grasp width
     plus JAW_MARGIN (at most the gripper's stroke), narrowed where a finger coming down would
     land within FINGER_CLEARANCE of a neighbour (others: footprint corners), but never below the
-    width
-    plus RELEASE_MARGIN (a tidy layout puts cutlery a few centimetres apart). Bounded by the
-    openings tried."""
+    width plus RELEASE_MARGIN (a tidy layout puts cutlery a few centimetres apart). Bounded by
+    the openings tried."""
     width = load_catalogue()[label].grasp.width
     widest = min(GRIPPER.stroke, width + JAW_MARGIN)
     narrowest = min(widest, width + RELEASE_MARGIN)
+    steps = max(0, math.floor((widest - narrowest) / OPENING_STEP + 1e-9))
+    for opening in [widest - k * OPENING_STEP for k in range(steps + 1)]:
+        fingers = finger_footprints(label, pose, opening)
+        if not any(obbs_overlap(f, c, FINGER_CLEARANCE) for f in fingers for c in others):
+            return opening
+    return narrowest
+
+
+def release_opening(label: str, pose, others=()) -> float:
+    """How wide the jaws open to let go of a `label` object set down at pose (x, y, yaw): its
+    grasp width plus RELEASE_MARGIN, narrowed (down to MIN_RELEASE_MARGIN) where an opening
+    finger would come within FINGER_CLEARANCE of a neighbour (others: footprint corners), as
+    at the pick (test_motion: test_the_jaws_let_go_narrower_beside_a_neighbour)."""
+    width = load_catalogue()[label].grasp.width
+    widest, narrowest = width + RELEASE_MARGIN, width + MIN_RELEASE_MARGIN
     steps = max(0, math.floor((widest - narrowest) / OPENING_STEP + 1e-9))
     for opening in [widest - k * OPENING_STEP for k in range(steps + 1)]:
         fingers = finger_footprints(label, pose, opening)

@@ -234,6 +234,6 @@ def _schedule(move, g: MoveGeometry, jaws: JawPlan, t0: float, pace: float = 1.0
                                         pace * _joint_time(arm, jaws, "retreat")))
     width = load_catalogue()[move.label].grasp.width
     opening = move.opening if move.opening is not None else jaw_opening(move.label, move.pick)
-    release = min(opening, width + RELEASE_MARGIN)
+    release = min(opening, width + RELEASE_MARGIN if move.release is None else move.release)
     widths = ([t0, t_close, t_open], [opening, 0.0, release])
     return MoveSchedule(times, keys, *widths, np.array(path), t_lift, jaws.q_above)

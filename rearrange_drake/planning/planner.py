@@ -12,7 +12,7 @@ import numpy as np
 
 from rearrange_drake.geometry import obb_corners, obbs_overlap, yaw_error
 from rearrange_drake.models import TABLE_SIZE, load_catalogue
-from rearrange_drake.motion.jaws import jaw_opening, palm_footprint
+from rearrange_drake.motion.jaws import jaw_opening, palm_footprint, release_opening
 from rearrange_drake.motion.reach import Reach
 from rearrange_drake.planning.order import Item, interleave_arms, plan_order
 from rearrange_drake.scene import Move, Plan, Tolerance
@@ -177,15 +177,17 @@ def _with_arms(order_moves, labels, by_name, turned, reach) -> tuple[list, tuple
 
 
 def _with_openings(moves, observation) -> list:
-    """Each move's jaw opening, narrowed beside the objects standing around its pick when it
-    starts (where the moves before it, in order, have put them)."""
+    """Each move's jaw openings, narrowed beside the objects standing around its pick when it
+    starts and around its place when it lets go (where the moves before it, in order, have
+    put them)."""
     where = {k: (o.xy[0], o.xy[1], o.yaw) for k, o in enumerate(observation.objects)}
     labels = [o.label for o in observation.objects]
     out = []
     for move in moves:
         others = [_footprint(labels[k], pose) for k, pose in where.items()
                   if k != move.object_index]
-        out.append(dc.replace(move, opening=jaw_opening(move.label, move.pick, others)))
+        out.append(dc.replace(move, opening=jaw_opening(move.label, move.pick, others),
+                              release=release_opening(move.label, move.place, others)))
         where[move.object_index] = move.place
     return out
 
