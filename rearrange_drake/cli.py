@@ -67,6 +67,13 @@ def _parser() -> argparse.ArgumentParser:
     add.add_argument("--dataset", required=True, help="e.g. left_to_right_long")
     add.add_argument("--into", help="datasets folder (default: the package's lfd/data)")
 
+    from rearrange_drake.batch import command as batch_command
+    batch = sub.add_parser("batch", help="run many scenarios on an engine (local processes "
+                                         "or Ray), results.jsonl and a summary",
+                           formatter_class=_HelpFormatter,
+                           description=batch_command.DESCRIPTION)
+    batch_command.add_arguments(batch)
+
     from rearrange_drake import bench
     b = sub.add_parser("bench", help="run a benchmark, print a table, optionally write JSON",
                        formatter_class=_HelpFormatter,
@@ -91,6 +98,8 @@ def main(argv=None) -> int:
         return _run(args)
     if args.command == "demos":
         return _demos(args)
+    if args.command == "batch":
+        return _batch(args)
     return _bench(args)
 
 
@@ -142,6 +151,32 @@ def _run(args) -> int:
         return _error(f"{scenario.source}: perception.weights: {e}")
     print(report.summary(out))
     return report.exit_status
+
+
+def _batch(args) -> int:
+    from rearrange_drake import bench
+    from rearrange_drake.batch import command, summary
+    from rearrange_drake.batch.results import RESULTS, SUMMARY
+    from rearrange_drake.batch.runs import BatchError
+    from rearrange_drake.progress import Progress
+    from rearrange_drake.scenario import ScenarioError
+    _quiet_drake(args.quiet)
+    args.progress = Progress(enabled=not args.quiet)
+    out = Path(args.out)
+    try:
+        res, outcome = command.run(args)
+    except (ScenarioError, BatchError) as e:
+        return _error(str(e))
+    except KeyboardInterrupt:  # every finished run is in results.jsonl already
+        print(f"rearrange-drake: batch interrupted; the runs that finished are in "
+              f"{out / RESULTS}: --resume goes on", file=sys.stderr)
+        return 130
+    print(bench.format_table(res))
+    print(summary.report(res))
+    print(f"{outcome.asked} runs: {len(outcome.records)} with figures, {len(outcome.failed)} "
+          f"failed on every try, {outcome.skipped} from an earlier batch; "
+          f"{out / RESULTS}, {out / SUMMARY}")
+    return 0 if outcome.lost == 0 else 3
 
 
 def _bench(args) -> int:

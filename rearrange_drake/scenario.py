@@ -51,6 +51,9 @@ class RandomObjects:
     classes: list[str] = dc.field(default_factory=list)  # drawn from; empty: whole catalogue
     min_gap: float = 0.02  # clearance between footprints (m)
     edge_margin: float = 0.04  # clearance to the table edge (m)
+    # The share of them placed against an already placed neighbour, footprints just
+    # touching (TOUCH_GAP apart, never overlapping), as bench perception's tables do; 0: none.
+    touching: float = 0.0
 
 
 @dc.dataclass
@@ -526,6 +529,17 @@ def _check_unique_names(objects, src) -> None:
 
 
 MAX_PLACEMENT_TRIES = 2000  # per object: a crowded table fails cleanly instead of hanging
+# Footprints placed against a neighbour end this far apart: touching, yet never overlapping by
+# the exact test validation uses (obbs_overlap), as bench perception's _push_against does.
+TOUCH_GAP = 2e-4
+TOUCH_ITERATIONS = 30  # bisection steps sliding an object towards its neighbour
+
+
+def _touching_count(spec: RandomObjects, n_before: int) -> int:
+    """How many of the random objects are placed against a neighbour: the share, rounded,
+    of those that have one to touch (the first has none on an empty table)."""
+    eligible = spec.count - (0 if n_before else 1)
+    return min(eligible, int(round(spec.touching * spec.count)))
 
 
 def _place_random_objects(scenario: Scenario, counts: dict[str, int]) -> None:
@@ -533,6 +547,12 @@ def _place_random_objects(scenario: Scenario, counts: dict[str, int]) -> None:
     src = scenario.source
     if spec.count < 0:
         raise ScenarioError(f"{src}: random_objects.count: must be >= 0")
+    if not (math.isfinite(spec.min_gap) and spec.min_gap >= 0):
+        raise ScenarioError(f"{src}: random_objects.min_gap: must be a number >= 0, got "
+                            f"{spec.min_gap}")
+    if not 0.0 <= spec.touching <= 1.0:
+        raise ScenarioError(f"{src}: random_objects.touching: must lie in [0, 1], got "
+                            f"{spec.touching}")
     if spec.count == 0:
         return
     catalogue = load_catalogue()
@@ -544,26 +564,69 @@ def _place_random_objects(scenario: Scenario, counts: dict[str, int]) -> None:
     rng = np.random.default_rng(scenario.seed)
     half = np.array([TABLE_SIZE[0] / 2, TABLE_SIZE[1] / 2])
     placed = list(scenario.objects)
+    # Which objects touch a neighbour: drawn from a stream of their own, so that touching: 0
+    # leaves the placement stream, and so every table of earlier versions, as it was
+    # (test_scenario: test_touching_objects_are_placed_against_a_neighbour).
+    n_touch = _touching_count(spec, len(placed))
+    first = 0 if placed else 1
+    touch = set(np.random.default_rng([scenario.seed, 1]).choice(
+        np.arange(first, spec.count), size=n_touch, replace=False).tolist()) if n_touch else set()
     for n in range(spec.count):
         label = classes[rng.integers(len(classes))]
         for _ in range(MAX_PLACEMENT_TRIES):
             xy = rng.uniform(-half + spec.edge_margin, half - spec.edge_margin)
             candidate = ObjectSpec(label=label, xy=[float(xy[0]), float(xy[1])],
                                    yaw_deg=float(rng.uniform(0.0, 360.0)))
+            anchor = None
+            if n in touch:
+                anchor = placed[rng.integers(len(placed))]
+                if not _push_against(candidate, anchor, _touch_gap(scenario, candidate, anchor)):
+                    continue
+                xy = np.array(candidate.xy)
             corners = object_corners(candidate)
             if not inside_rectangle(corners, half, spec.edge_margin):
                 continue
             if not arms_reaching(scenario.robots, xy):
                 continue
-            if any(obbs_overlap(corners, object_corners(o), spec.min_gap) for o in placed):
+            if any(obbs_overlap(corners, object_corners(o), 0.0 if o is anchor else spec.min_gap)
+                   for o in placed):
                 continue
             break
         else:
+            what = f" ({len(touch)} against a neighbour)" if touch else ""
             raise ScenarioError(f"{src}: random_objects.count: could only place {n} of "
-                                f"{spec.count} objects without overlap within reach")
+                                f"{spec.count} objects{what} without overlap within reach")
         candidate.name = f"{catalogue[label].model_name}_{counts.get(label, 0)}"
         counts[label] = counts.get(label, 0) + 1
         placed.append(candidate)
     scenario.objects = placed
     _check_unique_names(scenario.objects, src)
 
+
+def _touch_gap(scenario: Scenario, a: ObjectSpec, b: ObjectSpec) -> float:
+    """How far apart two touching footprints are placed: TOUCH_GAP, plus what world.size_scale
+    may grow each object by about its centre (half its footprint's diagonal times the scale),
+    so that the simulated objects never start inside each other."""
+    catalogue = load_catalogue()
+    radius = lambda o: 0.5 * math.hypot(*catalogue[o.label].footprint())
+    return TOUCH_GAP + scenario.world.size_scale * (radius(a) + radius(b))
+
+
+def _push_against(spec: ObjectSpec, anchor: ObjectSpec, gap: float) -> bool:
+    """Slides spec straight towards anchor until their footprints are `gap` apart (bisection,
+    bounded); False where they overlap from the start."""
+    start, goal = np.array(spec.xy, float), np.array(anchor.xy, float)
+    anchor_corners = object_corners(anchor)
+    at = lambda share: [float(v) for v in start + share * (goal - start)]
+    if obbs_overlap(object_corners(spec), anchor_corners, gap):
+        return False
+    lo, hi = 0.0, 1.0  # the share of the way towards the anchor: lo is clear, hi is not
+    for _ in range(TOUCH_ITERATIONS):
+        mid = (lo + hi) / 2
+        spec.xy = at(mid)
+        if obbs_overlap(object_corners(spec), anchor_corners, gap):
+            hi = mid
+        else:
+            lo = mid
+    spec.xy = at(lo)
+    return True
