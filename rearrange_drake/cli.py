@@ -1,4 +1,5 @@
-"""The `rearrange-drake` command: run a scenario, run a benchmark, list or add demonstrations.
+"""The `rearrange-drake` command: run a scenario, run a batch of them, run a benchmark, list or
+add demonstrations.
 
 Exit status: 0 a run that ended with every reachable object within tolerance (and every other
 command that succeeded); 2 bad input (one line on stderr naming the file, key or option,
@@ -194,10 +195,14 @@ def _bench(args) -> int:
             return _error(f"--json {args.json}: {e}")
     _quiet_drake(args.quiet)
     args.progress = Progress(enabled=not args.quiet)
+    from rearrange_drake.batch.runs import BatchError
     try:
         res = module.run(args)
-    except (ScenarioError, FileNotFoundError, bench.BenchArgumentError) as e:
+    except (ScenarioError, FileNotFoundError, bench.BenchArgumentError, BatchError) as e:
         return _error(str(e))
+    except KeyboardInterrupt:  # bench e2e --out DIR: its finished runs are in results.jsonl
+        print("rearrange-drake: interrupted", file=sys.stderr)
+        return 130
     print(bench.format_table(res))
     if hasattr(module, "report"):  # a benchmark's own view, e.g. beside the paper's table
         print(module.report(res))

@@ -28,7 +28,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--seeds", default="0-19", metavar="A-B",
                         help="the random tables' seeds, A to B inclusive")
     parser.add_argument("--objects", default=f"{DEFAULT_OBJECTS[0]}-{DEFAULT_OBJECTS[1]}",
-                        metavar="MIN-MAX", help="objects on a random table: MIN + seed % "
+                        metavar="MIN-MAX", help="objects on a random table: MIN + seed %% "
                                                 "(MAX - MIN + 1)")
     parser.add_argument("--min-gap", type=nonnegative_float, default=0.02, metavar="G",
                         help="random tables' clearance between footprints, m "

@@ -182,6 +182,14 @@ def _probe(address: str) -> None:
                          f"({e.strerror or e})") from None
 
 
+def require_ray() -> None:
+    """BatchError, before anything runs, where Ray is not installed."""
+    import importlib.util
+    if importlib.util.find_spec("ray") is None:
+        raise BatchError("--engine ray: Ray is not installed "
+                         "(pip install 'rearrange-drake[ray]')")
+
+
 class RayEngine:
     name = "ray"
 
@@ -193,11 +201,8 @@ class RayEngine:
         self._ray = None
 
     def start(self) -> None:
-        try:
-            import ray
-        except ImportError:
-            raise BatchError("--engine ray: Ray is not installed "
-                             "(pip install 'rearrange-drake[ray]')") from None
+        require_ray()
+        import ray
         self._ray = ray
         options = dict(include_dashboard=False, log_to_driver=False,
                        configure_logging=False)
@@ -279,5 +284,6 @@ def make_engine(name: str, jobs: int = 0, address: str | None = None):
             raise BatchError("--address: only with --engine ray")
         return LocalEngine(jobs)
     if name == "ray":
+        require_ray()
         return RayEngine(jobs, address)
     raise BatchError(f"--engine: unknown engine {name!r} ({', '.join(ENGINES)})")

@@ -2,42 +2,47 @@
 
 Each case is `run_scenario` as the `run` command does it (no replay page): perception,
 imagination, planning and execution with closed-loop corrections. Random tables hold 3-6
-objects from the whole catalogue, for each arm setup (UR3, TIAGo, both); among each setup's
-tables at least one needs a buffer move: if none of the drawn seeds does, seeds are scanned
-(a bounded search) for one whose first plan holds a buffer move, and it replaces the last table.
+objects (3 + seed % 4; --objects MIN-MAX: MIN + seed % (MAX - MIN + 1)) from the whole
+catalogue, for each arm setup (UR3, TIAGo, both), --touching SHARE of them placed against a
+neighbour; among each setup's tables at least one needs a buffer move: if none of the drawn
+seeds does, seeds are scanned (a bounded search) for one whose first plan holds a buffer
+move, and it replaces the last table.
 
-Errors are against the imagined goal, in the plant (not as observed). Runs go in parallel
-processes with --jobs (each one is single-threaded).
+Errors are against the imagined goal, in the plant (not as observed). The runs are a batch
+(rearrange_drake/batch/): on --engine local (processes) or ray, --jobs at once, each
+single-threaded, every result appended to OUT/results.jsonl as it finishes (--out DIR keeps
+it, and --resume goes on with it).
+
+How issue 19's figures are measured:
+- realtime_factor_median: per run simulated / wall seconds, the median over runs; one run per
+  core with --jobs equal to the cores.
+- robot_s_per_object_median: per run the moves' simulated seconds (t_end - t_start of each,
+  summed over the arms) over the distinct objects moved; the median over runs that moved one.
+- scaling_2_workers: a calibration batch apart from the cases: --scaling-runs identical short
+  runs (UR3 tables of 3 objects, seeds 0.., SCALING_DURATION simulated s each, a noise-free
+  camera), run on a fresh --scaling-engine with 2 workers and then with 1; throughput is runs
+  over the wall seconds from the first run submitted to the last result (the engine already
+  started, its workers not yet warm); scaling_2_workers is the 2-worker throughput over the
+  1-worker one. Its runs are under `batch.scaling`, not among the cases.
+- runs_lost: runs asked for minus runs with figures in results.jsonl after every retry,
+  over the cases and the calibration batches (a run that failed on every try is lost).
 """
 
 import math
-import statistics
 import tempfile
-import time
 from pathlib import Path
 
-import numpy as np
-
+from rearrange_drake.batch.runs import (RANDOM_WORLD, SETUPS, BatchError, build_runs,  # noqa: F401
+                                        parse_range, random_table, setups_of, world_overrides)
+from rearrange_drake.batch.summary import TARGETS, report, summarize  # noqa: F401
 from rearrange_drake.bench import (BenchArgumentError, count, nonnegative_float, positive_int,
-                                   result, steps, target)
+                                   share)
 
+_summary = summarize  # the metrics over runs' figures (batch.summary)
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
-SETUPS = {  # the arm mounts of the shipped scenarios
-    "ur3": [{"kind": "ur3", "base_xyz": [0.0, -0.42, 0.75], "base_yaw_deg": 90}],
-    "tiago": [{"kind": "tiago", "base_xyz": [0.0, 0.62, 0.0], "base_yaw_deg": -90}],
-}
-SETUPS["both"] = SETUPS["ur3"] + SETUPS["tiago"]
 MAX_BUFFER_SEEDS = 20  # seeds scanned at most for a table that needs a buffer move
-# --randomize: the world the robot's nominal models must cope with (scenario key `world`).
-RANDOM_WORLD = {"friction": [0.5, 1.0], "mass_scale": 0.2, "com_offset": 0.005,
-                "size_scale": 0.03, "table_height": 0.01}
-TARGETS = {
-    "within_tolerance_share": (">=", 1.0),
-    "position_error_cm_mean": ("<=", 0.3), "position_error_cm_max": ("<=", 0.5),
-    "yaw_error_rad_mean": ("<=", 0.01), "yaw_error_rad_max": ("<=", 0.02),
-    "bystander_disturbance_mm_max": ("<=", 5.0),
-    "wall_s_4_objects_median": ("<=", 90.0),
-}
+SCALING_DURATION = 15.0  # simulated s of each calibration run
+SCALING_OBJECTS = (3, 3)  # every calibration table alike, so 2 workers split the work evenly
 
 
 def add_arguments(parser) -> None:
@@ -47,26 +52,40 @@ def add_arguments(parser) -> None:
     parser.add_argument("--setups", default="ur3,tiago,both",
                         help="comma-separated arm setups for the random tables: ur3, tiago, both")
     parser.add_argument("--seed", type=int, default=0, help="first random table's seed")
+    parser.add_argument("--objects", default="3-6", metavar="MIN-MAX",
+                        help="objects on a random table: MIN + seed %% (MAX - MIN + 1)")
+    parser.add_argument("--min-gap", type=nonnegative_float, default=0.02, metavar="G",
+                        help="random tables' clearance between footprints, m")
+    parser.add_argument("--touching", type=share, default=0.0, metavar="SHARE",
+                        help="share of a random table's objects placed against a neighbour")
     parser.add_argument("--duration", type=nonnegative_float, default=200.0,
                         help="simulated seconds each run may take at most "
                              "(simulation.max_duration; 0: each run's automatic cap)")
     parser.add_argument("--jobs", type=positive_int, default=1,
-                        help="runs in parallel (processes)")
+                        help="runs in parallel (processes or Ray workers)")
+    parser.add_argument("--engine", choices=("local", "ray"), default="local",
+                        help="where the runs execute: local processes or a Ray cluster")
+    parser.add_argument("--address", default=None, metavar="auto|HOST:PORT",
+                        help="the Ray cluster of --engine ray and --scaling-engine ray "
+                             "(default: a local Ray, loopback only)")
+    parser.add_argument("--out", default="", metavar="DIR",
+                        help="keep results.jsonl here (default: a temporary folder)")
+    parser.add_argument("--resume", action="store_true",
+                        help="go on with --out's results.jsonl, skipping its finished runs")
+    parser.add_argument("--retries", type=count, default=1,
+                        help="runs again a run that raised, this many times")
+    parser.add_argument("--run-timeout", type=nonnegative_float, default=3600.0, metavar="S",
+                        help="wall seconds a run may take before it is stopped (0: no limit)")
+    parser.add_argument("--scaling-runs", type=count, default=4,
+                        help="calibration runs for scaling_2_workers (0: not measured)")
+    parser.add_argument("--scaling-engine", choices=("local", "ray"), default="ray",
+                        help="the engine scaling_2_workers is measured on")
     parser.add_argument("--keep", default="", help="folder to keep each run's outputs in")
     parser.add_argument("--noise", default="none",
                         help="camera model preset of every case: none, kinect, d435")
     parser.add_argument("--randomize", action="store_true",
                         help="an uncertain world in every case (RANDOM_WORLD: masses, centres "
                              "of mass, sizes, frictions, table height)")
-
-
-def random_table(setup: str, seed: int, duration: float) -> dict:
-    """A random table's scenario (as raw YAML data): 3-6 objects, seeded; at most `duration`
-    simulated seconds (0: the automatic cap)."""
-    n = 3 + seed % 4
-    return {"name": f"random_{setup}_{seed}", "seed": seed, "robots": SETUPS[setup],
-            "random_objects": {"count": n}, "simulation": {"max_duration": duration},
-            "outputs": {"replay": False}}
 
 
 def first_plan_has_buffer(raw: dict) -> bool:
@@ -89,15 +108,29 @@ def first_plan_has_buffer(raw: dict) -> bool:
     return False
 
 
-def _tables(args, overrides) -> list[dict]:
+def _table_options(args):
+    """(objects range, min_gap, touching) of the options; None keeps random_objects' default,
+    so that the default tables are the scenario data of earlier versions."""
+    from rearrange_drake.scenario import RandomObjects
+    try:
+        objects = parse_range(args.objects, "--objects")
+    except BatchError as e:
+        raise BenchArgumentError(str(e)) from None
+    defaults = RandomObjects()
+    return (objects, None if args.min_gap == defaults.min_gap else args.min_gap,
+            None if args.touching == defaults.touching else args.touching)
+
+
+def _tables(args, overrides) -> list[tuple]:
     """(setup, raw scenario data) of each random table, the --set overrides applied."""
     from rearrange_drake.scenario import apply_overrides
-    setups = [s.strip() for s in args.setups.split(",") if s.strip()]
-    for s in setups:
-        if s not in SETUPS:
-            raise BenchArgumentError(f"--setups: unknown arm setup {s!r} (ur3, tiago, both)")
-    table = lambda setup, seed: apply_overrides(random_table(setup, seed, args.duration),
-                                                overrides)
+    try:
+        setups = setups_of(args.setups, "--setups")
+    except BatchError as e:
+        raise BenchArgumentError(str(e)) from None
+    objects, min_gap, touching = _table_options(args)
+    table = lambda setup, seed: apply_overrides(
+        random_table(setup, seed, args.duration, objects, min_gap, touching), overrides)
     tables = []
     for setup in setups:
         drawn = [table(setup, args.seed + k) for k in range(args.tables)]
@@ -111,127 +144,90 @@ def _tables(args, overrides) -> list[dict]:
     return tables
 
 
-def world_overrides(noise: str, randomize: bool) -> list[str]:
-    """--set items that give a case the camera model and world of --noise and --randomize."""
-    items = [f"camera.noise={noise}"]
-    if randomize:
-        items += [f"world.{key}={value}" for key, value in RANDOM_WORLD.items()]
-    return items
+def run_case(spec) -> dict:
+    """One run (a batch RunSpec) in this process -> its figures (batch.task.run_one)."""
+    from rearrange_drake.batch.task import run_one
+    return run_one(spec.to_dict())
 
 
-def run_case(case: tuple) -> dict:
-    """One run: (kind, setup, scenario path or raw data, keep folder, --set items for a file)
-    -> its figures."""
-    from rearrange_drake.run import run_scenario
-    from rearrange_drake.scenario import load_scenario, scenario_from_dict
-
-    kind, setup, source, keep, overrides = case
-    if kind == "file":
-        scenario = load_scenario(source, ["outputs.replay=false", *overrides])
-    else:
-        scenario = scenario_from_dict(source, f"<bench e2e {source['name']}>")
-    with tempfile.TemporaryDirectory() as tmp:
-        out = Path(keep) / scenario.name if keep else Path(tmp) / "run"
-        start = time.perf_counter()
-        report = run_scenario(scenario, out)
-        wall = time.perf_counter() - start
-    ex, objects, totals = report.execution, report.objects, report.totals
-    mm = lambda m: 1000 * m if m is not None else 0.0  # none: no bystander, no contact
-    return {
-        "case": scenario.name, "setup": setup, "objects": len(objects),
-        "within_tolerance": totals["within_tolerance"],
-        "position_error_cm": [100 * o["position_error_m"] for o in objects
-                              if o["position_error_m"] is not None],
-        "yaw_error_rad": [o["yaw_error_rad"] for o in objects if o["yaw_error_rad"] is not None],
-        "no_goal": sum(o["goal"] is None for o in objects),
-        "unmovable": len(ex["unmovable"]), "moves": len(ex["moves"]),
-        "buffer_moves": sum(m["buffer"] for m in ex["moves"]),
-        "rounds": ex["rounds"], "grasp_retries": ex["grasp_retries"],
-        "arms_together_s": ex["arms_together_s"],
-        "bystander_disturbance_mm": mm(totals["bystander_disturbance_m_max"]),
-        "collisions": totals["collisions"],
-        "collision_push_mm": mm(totals["collision_push_m_max"]),
-        "end": report.ending, "exit_status": report.exit_status,
-        "sim_s": round(report.sim_time_s, 3), "wall_s": round(wall, 2),
-        "realtime_factor": round(report.realtime_factor or 0.0, 3),
-        "stage_s": report.timings["stage_s"],
-    }
-
-
-def _summary(cases: list[dict]) -> dict:
-    pos = [e for c in cases for e in c["position_error_cm"]]
-    yaw = [e for c in cases for e in c["yaw_error_rad"]]
-    n = sum(c["objects"] for c in cases)
-    four = [c["wall_s"] for c in cases if c["objects"] == 4]
-    stat = lambda f, v: float(f(v)) if v else math.nan
-    return {
-        "runs": len(cases), "objects": n,
-        "within_tolerance_share": sum(c["within_tolerance"] for c in cases) / n if n else math.nan,
-        "position_error_cm_mean": stat(np.mean, pos), "position_error_cm_max": stat(np.max, pos),
-        "yaw_error_rad_mean": stat(np.mean, yaw), "yaw_error_rad_max": stat(np.max, yaw),
-        "bystander_disturbance_mm_max": max((c["bystander_disturbance_mm"] for c in cases),
-                                            default=math.nan),
-        "grasp_retries_total": sum(c["grasp_retries"] for c in cases),
-        "collisions_total": sum(c.get("collisions", 0) for c in cases),
-        "collision_push_mm_max": max((c["collision_push_mm"] for c in cases), default=math.nan),
-        "objects_without_goal": sum(c["no_goal"] for c in cases),
-        "unmovable_total": sum(c["unmovable"] for c in cases),
-        "runs_with_buffer_moves": sum(c["buffer_moves"] > 0 for c in cases),
-        "rounds_mean": stat(np.mean, [c["rounds"] for c in cases]),
-        "arms_together_s_total": sum(c.get("arms_together_s", 0.0) for c in cases),
-        "wall_s_4_objects_median": stat(statistics.median, four),
-        "wall_s_median": stat(statistics.median, [c["wall_s"] for c in cases]),
-        "realtime_factor_median": stat(statistics.median, [c["realtime_factor"] for c in cases]),
-    }
+def scaling(engine_name: str, address, runs_n: int, progress=None) -> dict:
+    """Throughput of `runs_n` identical short runs with 2 workers and with 1 on a fresh
+    engine each (see the module's docstring): {"scaling_2_workers", "engine", per batch its
+    wall seconds, throughput and runs}."""
+    from rearrange_drake.batch.engines import make_engine
+    from rearrange_drake.batch.runner import run_batch
+    tables = [("ur3", random_table("ur3", seed, SCALING_DURATION, SCALING_OBJECTS))
+              for seed in range(runs_n)]
+    runs = build_runs(tables=tables, overrides=["camera.noise=none"])
+    batches, lost = {}, 0
+    for workers in (2, 1):  # 2 first: neither batch finds a warm worker of the other's
+        with tempfile.TemporaryDirectory() as tmp:
+            outcome = run_batch(runs, Path(tmp), make_engine(engine_name, workers, address),
+                                progress=progress, label=f"bench e2e: scaling, {workers} "
+                                                         f"worker{'s' if workers > 1 else ''}")
+        lost += outcome.lost
+        batches[workers] = {"workers": workers, "wall_s": round(outcome.wall_s, 2),
+                            "runs_per_hour": round(3600 * len(outcome.records)
+                                                   / outcome.wall_s, 2),
+                            "runs": [{k: r[k] for k in ("case", "sim_s", "wall_s", "worker")}
+                                     for r in outcome.records]}
+    one, two = batches[1]["runs_per_hour"], batches[2]["runs_per_hour"]
+    return {"engine": engine_name, "address": address, "runs": runs_n,
+            "simulated_s_each": SCALING_DURATION, "lost": lost,
+            "scaling_2_workers": two / one if one > 0 else math.nan,
+            "batches": [batches[2], batches[1]]}
 
 
 def run(args) -> dict:
-    from rearrange_drake.sensor_noise import PRESETS
-    if args.noise not in PRESETS:
-        raise BenchArgumentError(f"--noise: unknown preset {args.noise!r} "
-                                 f"(known: {', '.join(PRESETS)})")
-    overrides = world_overrides(args.noise, args.randomize)
-    cases = []
+    from rearrange_drake.batch.engines import make_engine
+    from rearrange_drake.batch.runner import run_batch
+    from rearrange_drake.batch.summary import result
+    try:
+        overrides = world_overrides(args.noise, args.randomize)
+    except BatchError as e:
+        raise BenchArgumentError(str(e)) from None
+    if args.resume and not args.out:
+        raise BenchArgumentError("--resume: needs the --out folder of the batch to go on with")
+    files = []
     if args.scenarios:
         folder = Path(args.scenarios)
         if not folder.is_dir():
             raise BenchArgumentError(f"--scenarios {folder}: no such folder")
-        # --duration is each file's cap too (random tables carry theirs, random_table).
-        cap = [f"simulation.max_duration={args.duration}"] if args.duration > 0 else []
-        cases += [("file", "scenario", str(p), args.keep, [*overrides, *cap])
-                  for p in sorted(folder.glob("*.yaml"))]
+        files = sorted(folder.glob("*.yaml"))
     if args.tables < 0 or args.jobs < 1:
         raise BenchArgumentError("--tables must be >= 0 and --jobs >= 1")
-    cases += [("table", setup, raw, args.keep, ()) for setup, raw in _tables(args, overrides)]
-    if not cases:
+    if not files and args.tables == 0:
         raise BenchArgumentError("nothing to run: --scenarios '' and --tables 0")
-    if args.jobs > 1:
-        import multiprocessing
-        with multiprocessing.get_context("spawn").Pool(args.jobs) as pool:
-            done = list(steps(pool.imap(run_case, cases, chunksize=1), len(cases), args))
-    else:
-        done = [run_case(c) for c in steps(cases, len(cases), args)]
-    metrics = _summary(done)
-    for setup in sorted({c["setup"] for c in done}):
-        part = _summary([c for c in done if c["setup"] == setup])
-        for key in ("within_tolerance_share", "position_error_cm_mean", "wall_s_median"):
-            metrics[f"{setup}_{key}"] = part[key]
-    targets = {k: target(metrics[k], op, v) for k, (op, v) in TARGETS.items()
-               if not math.isnan(metrics[k])}
-    for c in done:  # keep the JSON small: per-object lists as figures
-        c["position_error_cm_max"] = max(c.pop("position_error_cm"), default=math.nan)
-        c["yaw_error_rad_max"] = max(c.pop("yaw_error_rad"), default=math.nan)
-    return result("e2e", metrics, targets, done)
-
-
-def report(res: dict) -> str:
-    lines = [("case                          obj  in-tol  pos max cm  yaw max   moves buf  "
-              "retry  hits  bystander mm  wall s  rtf")]
-    for c in res["cases"]:
-        lines.append(f"{c['case'][:28]:28s}  {c['objects']:3d}  {c['within_tolerance']:3d}/"
-                     f"{c['objects']:<2d}  {c['position_error_cm_max']:10.2f}  "
-                     f"{c['yaw_error_rad_max']:7.4f}  {c['moves']:5d} {c['buffer_moves']:3d}  "
-                     f"{c['grasp_retries']:5d}  {c.get('collisions', 0):4d}  "
-                     f"{c['bystander_disturbance_mm']:12.1f}  "
-                     f"{c['wall_s']:6.1f}  {c['realtime_factor']:.2f}")
-    return "\n".join(lines)
+    from rearrange_drake.batch.engines import require_ray
+    for option, name in (("--engine", args.engine),
+                         ("--scaling-engine", args.scaling_engine if args.scaling_runs else "")):
+        if name == "ray":
+            try:
+                require_ray()
+            except BatchError:
+                raise BenchArgumentError(f"{option} ray: Ray is not installed (pip install "
+                                         f"'rearrange-drake[ray]')") from None
+    if args.address and "ray" not in (args.engine, args.scaling_engine):
+        raise BenchArgumentError("--address: only with --engine ray or --scaling-engine ray")
+    engine = make_engine(args.engine, args.jobs, args.address if args.engine == "ray" else None)
+    if args.out:  # a bad --out before the buffer search simulates anything
+        from rearrange_drake.batch.runner import check_out
+        check_out(Path(args.out), [], args.resume)
+    # --duration is each file's cap too (random tables carry theirs, random_table).
+    cap = [f"simulation.max_duration={args.duration}"] if args.duration > 0 else []
+    runs = build_runs(files=files, overrides=[*overrides, *cap], keep=args.keep)
+    runs += build_runs(tables=_tables(args, overrides), keep=args.keep)
+    progress = getattr(args, "progress", None)
+    with tempfile.TemporaryDirectory() as tmp:
+        outcome = run_batch(runs, Path(args.out or tmp), engine, retries=args.retries,
+                            run_timeout=args.run_timeout, resume=args.resume,
+                            progress=progress, label="bench e2e")
+    extra = {"runs_lost": outcome.lost, "runs_failed": len(outcome.failed)}
+    info = outcome.info()
+    if args.scaling_runs:
+        calibration = scaling(args.scaling_engine, args.address if args.scaling_engine == "ray"
+                              else None, args.scaling_runs, progress)
+        extra["scaling_2_workers"] = calibration["scaling_2_workers"]
+        extra["runs_lost"] += calibration["lost"]
+        info["scaling"] = calibration
+    return result("e2e", outcome.records, extra, info)
