@@ -532,7 +532,10 @@ MAX_PLACEMENT_TRIES = 2000  # per object: a crowded table fails cleanly instead 
 # Footprints placed against a neighbour end this far apart: touching, yet never overlapping by
 # the exact test validation uses (obbs_overlap), as bench perception's _push_against does.
 TOUCH_GAP = 2e-4
-TOUCH_ITERATIONS = 30  # bisection steps sliding an object towards its neighbour
+TOUCH_TOLERANCE = 1e-6  # m: the bisection sliding an object towards its neighbour stops here
+# Tries per object placed against a neighbour (each a new start and neighbour, and a slide of
+# some 20 overlap tests): a table too crowded for it fails in well under a second.
+MAX_TOUCH_TRIES = 300
 
 
 def _touching_count(spec: RandomObjects, n_before: int) -> int:
@@ -573,7 +576,7 @@ def _place_random_objects(scenario: Scenario, counts: dict[str, int]) -> None:
         np.arange(first, spec.count), size=n_touch, replace=False).tolist()) if n_touch else set()
     for n in range(spec.count):
         label = classes[rng.integers(len(classes))]
-        for _ in range(MAX_PLACEMENT_TRIES):
+        for _ in range(MAX_TOUCH_TRIES if n in touch else MAX_PLACEMENT_TRIES):
             xy = rng.uniform(-half + spec.edge_margin, half - spec.edge_margin)
             candidate = ObjectSpec(label=label, xy=[float(xy[0]), float(xy[1])],
                                    yaw_deg=float(rng.uniform(0.0, 360.0)))
@@ -613,20 +616,23 @@ def _touch_gap(scenario: Scenario, a: ObjectSpec, b: ObjectSpec) -> float:
 
 
 def _push_against(spec: ObjectSpec, anchor: ObjectSpec, gap: float) -> bool:
-    """Slides spec straight towards anchor until their footprints are `gap` apart (bisection,
-    bounded); False where they overlap from the start."""
+    """Slides spec straight towards anchor until their footprints are `gap` apart (bisection
+    to TOUCH_TOLERANCE); False where they overlap from the start."""
     start, goal = np.array(spec.xy, float), np.array(anchor.xy, float)
-    anchor_corners = object_corners(anchor)
-    at = lambda share: [float(v) for v in start + share * (goal - start)]
-    if obbs_overlap(object_corners(spec), anchor_corners, gap):
+    anchor_corners, corners = object_corners(anchor), object_corners(spec)
+    if obbs_overlap(corners, anchor_corners, gap):
         return False
-    lo, hi = 0.0, 1.0  # the share of the way towards the anchor: lo is clear, hi is not
-    for _ in range(TOUCH_ITERATIONS):
+    # The share of the way towards the anchor: lo is clear, hi is not. Until the centres are
+    # the two bounding circles (plus the gap) apart the footprints cannot meet; at the centre
+    # they do.
+    span = float(np.linalg.norm(goal - start))
+    reach = lambda c: float(np.max(np.linalg.norm(c - c.mean(axis=0), axis=1)))
+    lo, hi = max(0.0, 1.0 - (reach(corners) + reach(anchor_corners) + gap) / span), 1.0
+    while (hi - lo) * span > TOUCH_TOLERANCE:
         mid = (lo + hi) / 2
-        spec.xy = at(mid)
-        if obbs_overlap(object_corners(spec), anchor_corners, gap):
+        if obbs_overlap(corners + mid * (goal - start), anchor_corners, gap):  # translated
             hi = mid
         else:
             lo = mid
-    spec.xy = at(lo)
+    spec.xy = [float(v) for v in start + lo * (goal - start)]
     return True

@@ -7,6 +7,7 @@ import math
 import jsonschema
 import pytest
 
+from rearrange_drake.batch.runs import build_runs
 from rearrange_drake.bench.e2e import _summary, random_table, run_case
 from rearrange_drake.execution.state import MoveRecord
 from rearrange_drake.report import SCHEMA_PATH, _is_move_of
@@ -151,7 +152,8 @@ def test_random_tables_are_valid_scenarios_of_three_to_six_objects():
 
 def test_an_e2e_case_reads_the_run_report():
     """bench e2e's figures come from report.json's keys (SI there; its metric names stay)."""
-    case = run_case(("table", "ur3", random_table("ur3", 0, 2.5), "", ()))
+    (spec,) = build_runs(tables=[("ur3", random_table("ur3", 0, 2.5))])
+    case = run_case(spec)
     assert case["case"] == "random_ur3_0" and case["objects"] == 3
     assert case["end"] == "time_limit" and case["exit_status"] == 3  # 2.5 s: cut short
     assert case["within_tolerance"] == 0 and case["moves"] <= 1
@@ -161,6 +163,12 @@ def test_an_e2e_case_reads_the_run_report():
     assert case["no_goal"] == 0 and len(case["position_error_cm"]) == 3
     assert max(case["position_error_cm"]) > 1.0  # tens of cm: m in report.json, times 100
     assert "physics_and_control" in case["stage_s"]
+    # Robot time per object moved (issue 19): the moves' t_end - t_start summed over the arms,
+    # over the distinct objects they carried; wall time per object on the table.
+    assert case["objects_moved"] == min(case["moves"], 1)
+    assert case["robot_s_per_object"] is None if not case["moves"] else \
+        case["robot_s_per_object"] == pytest.approx(case["robot_s"])
+    assert case["wall_s_per_object"] == pytest.approx(case["wall_s"] / 3, abs=0.01)
     metrics = _summary([case])
     assert metrics["within_tolerance_share"] == 0.0 and metrics["runs"] == 1
 
@@ -178,3 +186,32 @@ def test_e2e_summary_pools_objects_and_takes_medians():
     assert m["wall_s_4_objects_median"] == 70.0  # the 3-object run does not count
     assert m["collision_push_mm_max"] == 0.8
     assert math.isnan(_summary([])["position_error_cm_mean"])
+    # Robot seconds per object moved: the median over the runs that moved one.
+    runs = [dict(case(4, 4, [0.1] * 4, 60.0), robot_s_per_object=s) for s in (4.0, 9.0, None)]
+    assert _summary(runs)["robot_s_per_object_median"] == 6.5
+    assert math.isnan(_summary([case(4, 4, [0.1] * 4, 60.0)])["robot_s_per_object_median"])
+
+
+def test_robot_time_per_object_counts_each_object_once():
+    """Two moves of one object (a buffer move, then to its slot) and one of another: the
+    robot's seconds summed over both arms, over two objects."""
+    from rearrange_drake.batch.task import figures
+
+    class Report:  # a RunReport's fields that figures() reads
+        execution = {"moves": [
+            {"object": "fork_0", "class": "fork", "buffer": True, "t_start_s": 2.0,
+             "t_end_s": 8.0},
+            {"object": "fork_0", "class": "fork", "buffer": False, "t_start_s": 8.0,
+             "t_end_s": 13.0},
+            {"object": "cup_0", "class": "cup", "buffer": False, "t_start_s": 3.0,
+             "t_end_s": 10.0}], "unmovable": [], "rounds": 1, "grasp_retries": 0,
+            "arms_together_s": 5.0}
+        objects = [{"position_error_m": 0.001, "yaw_error_rad": 0.0, "goal": {}}] * 3
+        totals = {"within_tolerance": 3, "bystander_disturbance_m_max": None, "collisions": 0,
+                  "collision_push_m_max": None}
+        ending, exit_status, sim_time_s, realtime_factor = "done", 0, 30.0, 0.5
+        timings = {"stage_s": {}}
+
+    f = figures(Report(), 60.0, "t", "both")
+    assert f["robot_s"] == 18.0 and f["objects_moved"] == 2 and f["robot_s_per_object"] == 9.0
+    assert f["wall_s_per_object"] == 20.0 and f["buffer_moves"] == 1

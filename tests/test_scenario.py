@@ -117,3 +117,40 @@ def test_random_classes_are_respected(write_scenario):
     assert {o.label for o in load_scenario(path).objects} <= {"fork", "knife"}
     with pytest.raises(ScenarioError, match=r"random_objects.classes\[1\]"):
         load_scenario(path, ["random_objects.classes=[fork, teapot]"])
+
+
+def test_touching_objects_are_placed_against_a_neighbour(write_scenario):
+    """random_objects.touching: that share of the objects slid against one placed before it
+    until the footprints are TOUCH_GAP apart: touching, never overlapping, on the table and
+    within reach. touching: 0 (the default) leaves the placement as it has always been."""
+    from rearrange_drake.models import TABLE_SIZE
+    from rearrange_drake.geometry import inside_rectangle
+    from rearrange_drake.scenario import TOUCH_GAP
+    path = write_scenario(BASE + "seed: 7\nrandom_objects: {count: 6}\n")
+    plain = load_scenario(path)
+    # Seed 7's first objects, as placed before the key existed.
+    assert [(o.label, o.xy, o.yaw_deg) for o in plain.objects][:2] == [
+        ("book", [-0.18121016732623157, -0.13737612049752054], 91.75305155548486),
+        ("cup", [0.013697714649660686, -0.020952264298320755], 330.1803983494268)]
+    assert [o.xy for o in load_scenario(path, ["random_objects.touching=0"]).objects] == \
+        [o.xy for o in plain.objects]
+    for seed in range(5):
+        scenario = load_scenario(path, ["random_objects.touching=0.5", f"seed={seed}"])
+        objects = scenario.objects
+        corners = [object_corners(o) for o in objects]
+        touching = [k for k in range(len(objects)) if any(
+            obbs_overlap(corners[k], corners[j], 2 * TOUCH_GAP) for j in range(k))]
+        assert len(touching) >= 3, seed  # round(0.5 * 6) slid against an earlier one
+        for k, o in enumerate(objects):
+            assert arms_reaching(scenario.robots, o.xy) == ["ur3"]
+            assert inside_rectangle(corners[k], (TABLE_SIZE[0] / 2, TABLE_SIZE[1] / 2), 0.04)
+            assert not any(obbs_overlap(corners[k], corners[j]) for j in range(k)), seed
+    # An uncertain world's larger objects start apart too: the gap grows with size_scale.
+    grown = load_scenario(path, ["random_objects.touching=1", "world.size_scale=0.05"])
+    c = [object_corners(o) for o in grown.objects]
+    assert not any(obbs_overlap(c[k], c[j], 0.002) for k in range(6) for j in range(k))
+    with pytest.raises(ScenarioError, match="random_objects.touching: must lie in"):
+        load_scenario(path, ["random_objects.touching=1.2"])
+    with pytest.raises(ScenarioError, match=r"random_objects.count: could only place \d+ of 40 "
+                                            r"objects \(39 against a neighbour\)"):
+        load_scenario(path, ["random_objects.touching=1", "random_objects.count=40"])
