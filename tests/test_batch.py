@@ -154,12 +154,22 @@ def test_a_run_that_raises_is_recorded_with_its_error_and_retried(tmp_path):
     weights.write_bytes(b"not a model")
     runs = build_runs(tables=tiny_tables([0]), overrides=[
         "perception.backend=yolo", f"perception.weights={weights}"])
-    outcome = run_batch(runs, tmp_path / "b", LocalEngine(1), retries=1)
+    outcome = run_batch(runs, tmp_path / "b", LocalEngine(1), retries=1, run_timeout=120)
     lines = read_records(tmp_path / "b" / RESULTS)[0]
     assert [(r["status"], r["attempt"]) for r in lines] == [("error", 1), ("error", 2)]
     assert "not a loadable ONNX model" in lines[0]["error"]
     assert "Traceback" in lines[0]["traceback"]
     assert outcome.lost == 1 and not outcome.records and outcome.failed[0]["attempt"] == 2
+
+
+def test_a_run_past_its_time_limit_is_stopped_and_recorded(tmp_path):
+    runs = build_runs(tables=tiny_tables([0]))
+    start = time.monotonic()
+    outcome = run_batch(runs, tmp_path, LocalEngine(1), retries=0, run_timeout=1.0)
+    assert time.monotonic() - start < 30
+    (line,) = read_records(tmp_path / RESULTS)[0]
+    assert line["status"] == "error" and "--run-timeout 1 s" in line["error"]
+    assert outcome.lost == 1
 
 
 def test_a_finished_batch_is_not_run_over_and_a_changed_one_not_resumed(tmp_path):
@@ -198,8 +208,8 @@ def test_both_engines_give_the_same_figures(tmp_path, local_ray):
     turn, two Ray workers one each; every figure but the wall-clock ones is the same."""
     runs = build_runs(tables=tiny_tables([0], duration=4.0),
                       grid=[("camera.noise", ["none", "kinect"])])
-    local = run_batch(runs, tmp_path / "local", LocalEngine(1))
-    ray = run_batch(runs, tmp_path / "ray", RayEngine(2))
+    local = run_batch(runs, tmp_path / "local", LocalEngine(1), run_timeout=240)
+    ray = run_batch(runs, tmp_path / "ray", RayEngine(2), run_timeout=240)
     assert local.lost == ray.lost == 0 and len(local.records) == len(ray.records) == 2
     for a, b in zip(local.records, ray.records):
         assert a["key"] == b["key"] and same_figures(a, b) == {}, a["key"]
@@ -238,7 +248,7 @@ def test_a_killed_worker_loses_no_run(tmp_path, engine, request):
     runs = build_runs(tables=tiny_tables([0, 1], duration=5.0))
     killed = []
     watcher = _kill_first_worker(tmp_path, killed)
-    outcome = run_batch(runs, tmp_path, make_engine(engine, 2))
+    outcome = run_batch(runs, tmp_path, make_engine(engine, 2), run_timeout=240)
     watcher.join(5)
     assert killed, "no worker was killed"
     assert outcome.lost == 0 and [r["key"] for r in outcome.records] == [r.key for r in runs]
@@ -252,7 +262,7 @@ def test_a_killed_worker_loses_no_run(tmp_path, engine, request):
         assert victim["attempt"] == 2
     else:  # Ray ran the task again itself (max_retries for a lost worker)
         assert [r["status"] for r in lines] == ["ok", "ok"]
-    assert not list((tmp_path / RUNNING).glob("*.pid"))
+    assert not (tmp_path / RUNNING).exists()  # no run left marked as running
 
 
 @pytest.mark.slow
@@ -290,3 +300,43 @@ def test_an_interrupted_batch_resumes_and_skips_the_finished_runs(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["metrics"]["runs"] == 3 and summary["metrics"]["runs_lost"] == 0
     assert summary["batch"]["runs_skipped_on_resume"] == 1
+
+
+@pytest.mark.slow
+def test_scaling_is_two_batches_of_identical_runs_with_2_then_1_workers(monkeypatch):
+    from rearrange_drake.bench import e2e
+    monkeypatch.setattr(e2e, "SCALING_DURATION", 2.0)
+    calibration = e2e.scaling("local", None, 2)
+    two, one = calibration["batches"]
+    assert (two["workers"], one["workers"]) == (2, 1) and calibration["lost"] == 0
+    assert [r["case"] for r in two["runs"]] == ["random_ur3_0", "random_ur3_1"]
+    assert len({r["worker"] for r in two["runs"]}) == 2 and len({r["worker"] for r in
+                                                               one["runs"]}) == 1
+    assert calibration["scaling_2_workers"] == pytest.approx(
+        two["runs_per_hour"] / one["runs_per_hour"])
+    assert 0.5 < calibration["scaling_2_workers"] < 2.5
+
+
+@pytest.mark.slow
+def test_bench_e2e_reports_its_engine_and_issue_19s_metrics(tmp_path):
+    folder = tmp_path / "scenarios"
+    folder.mkdir()
+    (folder / "one_fork.yaml").write_text(
+        "name: one_fork\nrobots: [{kind: ur3, base_xyz: [0.0, -0.42, 0.75], base_yaw_deg: 90}]\n"
+        "objects: [{label: fork, xy: [-0.15, -0.15], yaw_deg: 30}]\n")
+    out = tmp_path / "b"
+    result = subprocess.run(
+        [sys.executable, "-m", "rearrange_drake", "bench", "e2e", "--scenarios", str(folder),
+         "--tables", "0", "--duration", "3", "--scaling-runs", "0", "--out", str(out),
+         "--json", str(tmp_path / "e2e.json")], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert "[bench e2e] 1/1 runs done" in result.stderr
+    res = json.loads((tmp_path / "e2e.json").read_text())
+    assert res["batch"]["engine"] == "local" and res["batch"]["jobs"] == 1
+    m = res["metrics"]
+    assert m["runs_lost"] == 0 and res["targets"]["runs_lost"]["met"]
+    assert m["realtime_factor_median"] > 0 and "realtime_factor_median" in res["targets"]
+    assert "scaling_2_workers" not in m  # --scaling-runs 0: not measured, no target
+    (case,) = res["cases"]
+    assert case["key"] == "one_fork|scenario|0" and case["sim_s"] == pytest.approx(3.0)
+    assert read_records(out / RESULTS)[0][0]["key"] == case["key"]  # --out keeps the lines

@@ -121,12 +121,51 @@ def test_bench_e2e_bad_options_are_exit_2(tmp_path):
     assert result.returncode == 2 and "no such folder" in result.stderr
     result = _cli("bench", "e2e", "--scenarios", "", "--tables", "0")
     assert result.returncode == 2 and "nothing to run" in result.stderr
+    result = _cli("bench", "e2e", "--scenarios", "", "--objects", "6-3")
+    assert result.returncode == 2 and "--objects '6-3': expected 0 <= A <= B" in result.stderr
+    result = _cli("bench", "e2e", "--scenarios", "", "--resume")
+    assert result.returncode == 2 and "--resume: needs the --out folder" in result.stderr
+
+
+@pytest.mark.parametrize("args, says", [
+    (("--random-tables", "ur3,octopus"), "--random-tables: unknown arm setup 'octopus'"),
+    (("--random-tables", "ur3", "--seeds", "9-2"), "--seeds '9-2': expected 0 <= A <= B"),
+    (("missing/*.yaml",), "missing/*.yaml: no such scenario file"),
+    (("--random-tables", "ur3", "--grid", "execution.max_rounds"), "--grid 'execution."
+                                                                   "max_rounds': expected KEY="),
+    (("--random-tables", "ur3", "--grid", "execution.max_rounds=2,99"),
+     "execution.max_rounds: must lie in 1..20"),
+    (("--random-tables", "ur3", "--noise", "fog"), "--noise: unknown preset 'fog'"),
+    ((), "nothing to run: give scenario files or --random-tables"),
+    (("--random-tables", "ur3", "--address", "auto"), "--address: only with --engine ray"),
+    (("--random-tables", "ur3", "--engine", "ray", "--address", "127.0.0.1:1"),
+     "--address 127.0.0.1:1: no Ray cluster answers there"),
+])
+def test_bad_batch_input_is_one_line_and_writes_nothing(args, says, tmp_path, capsys,
+                                                         monkeypatch):
+    if "ray" in args:
+        pytest.importorskip("ray")
+    monkeypatch.chdir(tmp_path)
+    code = cli.main(["batch", *args, "--out", str(tmp_path / "b"), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1, err
+    assert err.startswith("rearrange-drake: error: ") and says in err, err
+    assert list(tmp_path.iterdir()) == []  # nothing written, not even the folder
+
+
+def test_a_batch_folder_of_an_earlier_batch_is_not_run_over(tmp_path, capsys):
+    (tmp_path / "results.jsonl").write_text("")
+    code = cli.main(["batch", "--random-tables", "ur3", "--out", str(tmp_path), "--quiet"])
+    assert code == 2 and "holds an earlier batch's results.jsonl; --resume to go on" in \
+        capsys.readouterr().err
 
 
 @pytest.mark.parametrize("args, says", [
     (("perception", "--tables", "0"), "argument --tables: must be an integer of at least 1, "
                                       "got 0"),
     (("e2e", "--jobs", "0"), "argument --jobs: must be an integer of at least 1, got 0"),
+    (("e2e", "--touching", "1.5"), "argument --touching: must be a number in [0, 1], got 1.5"),
+    (("e2e", "--engine", "spark"), "argument --engine: invalid choice: 'spark'"),
     (("e2e", "--tables", "many"), "argument --tables: expected an integer of at least 0, "
                                   "got 'many'"),
     (("station", "--duration", "-1"), "argument --duration: must be a number above 0, got -1"),
@@ -171,6 +210,13 @@ def test_every_bench_help_describes_it_and_shows_defaults(capsys):
         assert all(action.help for action in parser._actions), name
     assert "--tables TABLES       random tables per arm setup (default: 20)" in \
         _help(capsys, "bench", "e2e")
+    batch = " ".join(_help(capsys, "batch").split())  # the batch command, every option
+    for words in ("--random-tables SETUP[,SETUP]", "--seeds A-B", "--objects MIN-MAX",
+                  "--grid KEY=V1,V2", "--engine {local,ray}", "--address auto|HOST:PORT",
+                  "--jobs JOBS", "--out DIR", "--resume", "--retries RETRIES", "--keep",
+                  "results.jsonl", "(default: out/batch)"):
+        assert words in batch, words
+    assert all(a.help for a in _subcommands(cli._parser())["batch"]._actions)
 
 
 def _replay_commands(html: str) -> list[bytes]:

@@ -214,6 +214,7 @@ class RayEngine:
             # A local instance listens on loopback only: node IP 127.0.0.1, as Ray does where
             # clusters are off (RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0), not on every interface.
             ray_constants.ENABLE_RAY_CLUSTER = False
+            os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # nothing leaves the machine
             try:
                 ray.init(num_cpus=self.jobs or default_jobs(), **options)
             finally:

@@ -151,6 +151,8 @@ def run_batch(runs, out, engine, retries: int = 1, run_timeout: float = 0.0,
         wall = time.perf_counter() - start
         engine.shutdown()
         results.close()
+        if running.exists() and not any(running.iterdir()):
+            running.rmdir()
     return outcome(out, runs, len(finished), wall, engine, errors, lost)
 
 
