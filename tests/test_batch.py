@@ -6,11 +6,11 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 
 import pytest
 
+from rearrange_drake.batch.drill import fault_drill, kill_a_worker
 from rearrange_drake.batch.engines import LocalEngine, RayEngine, make_engine
 from rearrange_drake.batch.results import RESULTS, ResultsFile, read_records
 from rearrange_drake.batch.runner import RUNNING, run_batch
@@ -218,28 +218,6 @@ def test_both_engines_give_the_same_figures(tmp_path, local_ray):
     assert same_figures(local.records[0], local.records[1])  # the noise did change a figure
 
 
-def _kill_first_worker(folder, killed: list, timeout: float = 60.0) -> threading.Thread:
-    """Kills (SIGKILL) the worker of the first run seen running in folder/running/ after it
-    has run a while, as an out-of-memory kill or a lost node would."""
-    def watch():
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline and not killed:
-            for marker in sorted((folder / RUNNING).glob("*.pid")) if (folder / RUNNING).exists() \
-                    else []:
-                try:
-                    pid = int(marker.read_text())
-                except (OSError, ValueError):
-                    continue
-                time.sleep(2.0)  # mid-run: built, simulating
-                os.kill(pid, signal.SIGKILL)
-                killed.append((marker.stem, pid))
-                return
-            time.sleep(0.05)
-    thread = threading.Thread(target=watch, daemon=True)
-    thread.start()
-    return thread
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("engine", ["local", "ray"])
 def test_a_killed_worker_loses_no_run(tmp_path, engine, request):
@@ -247,7 +225,7 @@ def test_a_killed_worker_loses_no_run(tmp_path, engine, request):
         request.getfixturevalue("local_ray")
     runs = build_runs(tables=tiny_tables([0, 1], duration=5.0))
     killed = []
-    watcher = _kill_first_worker(tmp_path, killed)
+    watcher = kill_a_worker(tmp_path, killed, after_s=2.0)  # mid-run: built, simulating
     outcome = run_batch(runs, tmp_path, make_engine(engine, 2), run_timeout=240)
     watcher.join(5)
     assert killed, "no worker was killed"
@@ -327,8 +305,8 @@ def test_bench_e2e_reports_its_engine_and_issue_19s_metrics(tmp_path):
     out = tmp_path / "b"
     result = subprocess.run(
         [sys.executable, "-m", "rearrange_drake", "bench", "e2e", "--scenarios", str(folder),
-         "--tables", "0", "--duration", "3", "--scaling-runs", "0", "--out", str(out),
-         "--json", str(tmp_path / "e2e.json")], capture_output=True, text=True, timeout=300)
+         "--tables", "0", "--duration", "3", "--scaling-runs", "0", "--no-drill",
+         "--out", str(out), "--json", str(tmp_path / "e2e.json")], capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
     assert "[bench e2e] 1/1 runs done" in result.stderr
     res = json.loads((tmp_path / "e2e.json").read_text())
@@ -340,3 +318,14 @@ def test_bench_e2e_reports_its_engine_and_issue_19s_metrics(tmp_path):
     (case,) = res["cases"]
     assert case["key"] == "one_fork|scenario|0" and case["sim_s"] == pytest.approx(3.0)
     assert read_records(out / RESULTS)[0][0]["key"] == case["key"]  # --out keeps the lines
+
+
+@pytest.mark.slow
+def test_the_fault_drill_kills_a_batch_and_a_worker_and_loses_nothing():
+    """bench e2e's drill on the local engine: the batch command killed after its first
+    result, resumed here with a worker killed mid-run; every run has its figures."""
+    drill = fault_drill("local")
+    assert drill["runs"] == 3 and drill["lost"] == 0
+    assert 1 <= drill["finished_before_the_kill"] < 3
+    assert drill["skipped_on_resume"] == drill["finished_before_the_kill"]
+    assert drill["workers_killed"] == 1

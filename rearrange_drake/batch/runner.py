@@ -101,6 +101,8 @@ def run_batch(runs, out, engine, retries: int = 1, run_timeout: float = 0.0,
         raise
     running = out / RUNNING
     running.mkdir(exist_ok=True)
+    for stale in running.glob("*.pid"):  # a killed batch's: none of them runs now (the lock)
+        stale.unlink(missing_ok=True)
     total, done = len(runs), len(finished)
     if progress is not None:
         progress.count(done, total, "runs", label)

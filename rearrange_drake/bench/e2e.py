@@ -25,9 +25,14 @@ How issue 19's figures are measured:
   started, its workers not yet warm); scaling_2_workers is the 2-worker throughput over the
   1-worker one. Its runs are under `batch.scaling`, not among the cases.
 - runs_lost: runs asked for minus runs with figures in results.jsonl after every retry,
-  over the cases and the calibration batches (a run that failed on every try is lost).
+  over the cases, the calibration batches and the fault drill (a run that failed on every
+  try is lost). The drill (batch/drill.py, on --scaling-engine; --no-drill leaves it out):
+  3 tiny runs by `rearrange-drake batch`, killed with its workers after its first result,
+  then resumed with one of its workers killed mid-run; workers_killed says whether the kill
+  happened (not where the workers are on another machine). Under `batch.drill`.
 """
 
+import argparse
 import math
 import tempfile
 from pathlib import Path
@@ -79,7 +84,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--scaling-runs", type=count, default=4,
                         help="calibration runs for scaling_2_workers (0: not measured)")
     parser.add_argument("--scaling-engine", choices=("local", "ray"), default="ray",
-                        help="the engine scaling_2_workers is measured on")
+                        help="the engine scaling_2_workers and the fault drill are measured on")
+    parser.add_argument("--drill", action=argparse.BooleanOptionalAction, default=True,
+                        help="the fault drill: a small batch killed, then resumed with a worker "
+                             "killed (batch/drill.py), counted in runs_lost")
     parser.add_argument("--keep", default="", help="folder to keep each run's outputs in")
     parser.add_argument("--noise", default="none",
                         help="camera model preset of every case: none, kinect, d435")
@@ -200,7 +208,8 @@ def run(args) -> dict:
         raise BenchArgumentError("nothing to run: --scenarios '' and --tables 0")
     from rearrange_drake.batch.engines import require_ray
     for option, name in (("--engine", args.engine),
-                         ("--scaling-engine", args.scaling_engine if args.scaling_runs else "")):
+                         ("--scaling-engine", args.scaling_engine
+                          if args.scaling_runs or args.drill else "")):
         if name == "ray":
             try:
                 require_ray()
@@ -230,4 +239,11 @@ def run(args) -> dict:
         extra["scaling_2_workers"] = calibration["scaling_2_workers"]
         extra["runs_lost"] += calibration["lost"]
         info["scaling"] = calibration
+    if args.drill:
+        from rearrange_drake.batch.drill import fault_drill
+        drill = fault_drill(args.scaling_engine, args.address if args.scaling_engine == "ray"
+                            else None, progress)
+        extra["runs_lost"] += drill["lost"]
+        extra["workers_killed"] = drill["workers_killed"]
+        info["drill"] = drill
     return result("e2e", outcome.records, extra, info)
