@@ -23,9 +23,9 @@ from rearrange_drake.batch.runs import BatchError
 # Retries of a run whose worker was lost, on top of --retries (which count exceptions): the
 # local engine requeues it this often, Ray's own max_retries for system failures is this.
 LOST_WORKER_RETRIES = 3
-# Single-threaded numerics in every worker, as Ray gives a one-CPU task: one run per core,
-# and the same floating-point sums on either engine (test_batch:
-# test_both_engines_give_the_same_figures).
+# Single-threaded numerics in every worker, as Ray gives a one-CPU task (OMP_NUM_THREADS=1
+# where unset, which OpenBLAS reads too): one run per core, and the same floating-point sums
+# on either engine (test_batch: test_both_engines_give_the_same_figures).
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 STOP_GRACE_S = 10.0  # a worker told to stop is killed after this long
 CONNECT_TIMEOUT_S = 5.0  # a Ray address that does not answer a TCP connect in this long is bad
@@ -151,11 +151,13 @@ class LocalEngine:
                 w.kill()
                 self._workers.remove(w)
 
-    def worker_pids(self) -> list[int]:
-        return [w.process.pid for w in self._workers if w.process.is_alive()]
-
     def shutdown(self) -> None:
+        """Idle workers are told to stop; busy ones (a batch interrupted: their runs will
+        run again on resume) are killed at once."""
         for w in self._workers:
+            if w.task is not None:
+                w.kill()
+                continue
             try:
                 w.conn.send(None)
             except (BrokenPipeError, OSError):
@@ -256,8 +258,8 @@ class RayEngine:
             except ray.exceptions.GetTimeoutError:
                 self._refs[ref] = task_id  # ready but not yet fetched: next poll
             except ray.exceptions.RayError as e:  # its worker or node lost, Ray's retries spent
-                events.append(Lost(task_id, f"{type(e).__name__}: {str(e).splitlines()[0]}",
-                                   final=True))
+                first = (str(e).strip().splitlines() or [""])[0]
+                events.append(Lost(task_id, f"{type(e).__name__}: {first}", final=True))
         return events
 
     def cancel(self, task_id: int) -> None:
