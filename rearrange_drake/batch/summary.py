@@ -115,11 +115,21 @@ def report(res: dict) -> str:
               "retry  hits  bystander mm  robot s/obj  wall s  rtf")]
     for c in res["cases"]:
         robot = c.get("robot_s_per_object")
-        lines.append(f"{c['case'][:28]:28s}  {c['objects']:3d}  {c['within_tolerance']:3d}/"
+        grid = c.get("grid") or {}
+        name = c["case"] + (f" [{','.join(str(v) for v in grid.values())}]" if grid else "")
+        lines.append(f"{name[:28]:28s}  {c['objects']:3d}  {c['within_tolerance']:3d}/"
                      f"{c['objects']:<2d}  {c['position_error_cm_max']:10.2f}  "
                      f"{c['yaw_error_rad_max']:7.4f}  {c['moves']:5d} {c['buffer_moves']:3d}  "
                      f"{c['grasp_retries']:5d}  {c.get('collisions', 0):4d}  "
                      f"{c['bystander_disturbance_mm']:12.1f}  "
                      f"{robot if robot is not None else math.nan:11.1f}  "
                      f"{c['wall_s']:6.1f}  {c['realtime_factor']:.2f}")
+    combos = (res.get("batch") or {}).get("grid", [])
+    if combos:  # a parameter study: the headline figures per grid combination
+        keys = ("runs", "within_tolerance_share", "position_error_cm_mean",
+                "yaw_error_rad_mean", "robot_s_per_object_median", "realtime_factor_median")
+        lines.append("grid  " + "  ".join(keys))
+        for combo in combos:
+            values = "  ".join(f"{combo['metrics'][k]:.4g}" for k in keys)
+            lines.append(" ".join(f"{k}={v}" for k, v in combo["grid"].items()) + "  " + values)
     return "\n".join(lines)
