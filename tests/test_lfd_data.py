@@ -133,6 +133,86 @@ def test_tp_promp_splits_recover_training_frames():
 
 
 @needs_tp
+def test_pair_frames_rebuild_the_files():
+    import scipy.io
+    from rearrange_drake.lfd.tp_promp_data import four_frames
+    for name in ("shooting.mat", "sweeping.mat"):
+        data = scipy.io.loadmat(str(TP_PROMP / name), squeeze_me=True,
+                                struct_as_record=False)["Data"]
+        for s in data:
+            np.testing.assert_allclose(four_frames(s.HTs_test_tp_gmm), s.HTs_test_tp_pmp,
+                                       atol=1e-9)
+
+
+@needs_tp
+def test_validation_copies_of_the_test_demonstration_are_withheld():
+    from rearrange_drake.lfd.tp_promp_data import base_id, load_splits
+    sweep = load_splits(TP_PROMP / "sweeping.mat", 4)
+    withheld = [s for s in sweep if s.validation is None]
+    assert len(withheld) == 8 and all(s.validation_is_test_copy for s in withheld)
+    shoot = load_splits(TP_PROMP / "shooting.mat", 2)
+    assert all(s.validation is not None for s in shoot)
+    import scipy.io
+    raw = scipy.io.loadmat(str(TP_PROMP / "sweeping.mat"), squeeze_me=True,
+                           struct_as_record=False)["Data"]
+    for s, r in zip(sweep, raw):
+        assert s.validation_is_test_copy == (base_id(r.validation_ID) == base_id(r.test_ID))
+        assert (s.validation is None) == s.validation_is_test_copy
+        if s.validation is not None:
+            assert base_id(s.validation.name) != base_id(r.test_ID)
+            # Its frames map the stored validation path as the data's convention says.
+            np.testing.assert_allclose(s.validation.frames[0].b[1:], r.HTs_validation[0][:3, 3])
+            assert len(s.validation.frames) == 4
+
+
+def test_synthetic_data_are_seeded_and_well_formed():
+    from rearrange_drake.lfd import synthetic
+    from rearrange_drake.lfd.tp_promp_data import splits_from_records
+    records = synthetic.records()
+    again = synthetic.records()
+    assert len(records) == synthetic.SPLITS == 100
+    np.testing.assert_array_equal(records[7].train_trajs_global, again[7].train_trajs_global)
+    other = synthetic.records(seed=synthetic.SEED + 1)
+    assert not np.allclose(other[0].test_traj_global, records[0].test_traj_global)
+    ids = set()
+    for r in records:
+        split_ids = [*r.train_ID, r.validation_ID, r.test_ID]
+        assert len(set(split_ids)) == 8  # train, validation and test all differ
+        ids |= set(split_ids)
+        assert r.train_trajs_global.shape == (6, 120, 3) and r.test_traj_global.shape == (120, 3)
+    assert len(ids) == synthetic.DEMONSTRATIONS
+    splits = splits_from_records(records[:3], 4)
+    for s in splits:
+        for d in s.train:
+            rotations = [f.A[1:, 1:] for f in d.frames]
+            assert all(np.allclose(R.T @ R, np.eye(3), atol=1e-9) for R in rotations)
+            # The object frames are rotated, unlike Table 4's translation-only ones.
+            assert not np.allclose(rotations[0], np.eye(3), atol=0.05)
+        assert s.validation is not None and not s.has_copy_of_test
+
+
+def test_synthetic_mat_file_reads_back_the_same_splits(tmp_path):
+    from rearrange_drake.lfd import synthetic
+    from rearrange_drake.lfd.tp_promp_data import load_splits, splits_from_records
+    path = tmp_path / "synth.mat"
+    result = subprocess.run([sys.executable, "-m", "rearrange_drake.lfd.synthetic", str(path)],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    read = load_splits(path, 4)
+    built = splits_from_records(synthetic.records(), 4)
+    assert len(read) == len(built) == 100
+    for a, b in zip(read[::17], built[::17]):
+        np.testing.assert_allclose(a.truth, b.truth)
+        assert [d.name for d in a.train] == [d.name for d in b.train]
+        for da, db in zip(a.train, b.train):
+            np.testing.assert_allclose(da.x, db.x)
+            for fa, fb in zip(da.frames, db.frames):
+                np.testing.assert_allclose(fa.A, fb.A, atol=1e-9)
+        for fa, fb in zip(a.test_frames, b.test_frames):
+            np.testing.assert_allclose(fa.A, fb.A)
+
+
+@needs_tp
 def test_pooled_reference_never_trains_on_the_demonstration_or_its_copies():
     from rearrange_drake.bench.lfd_tp_promp import distinct_demonstrations, pooled_training_sets
     from rearrange_drake.lfd.tp_promp_data import base_id, load_splits

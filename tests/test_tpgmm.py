@@ -8,8 +8,8 @@ import pytest
 from rearrange_drake.lfd.demos import Demonstration, demonstration_from_path, start_goal_frames
 from rearrange_drake.lfd.relevance import LfdConfig, generate_path, kl_gaussian, select_relevant
 from rearrange_drake.lfd.relevance import fit_tpgmm
-from rearrange_drake.lfd.tpgmm import (TPGMM, FrameError, GaussianMixture, TaskFrame, gmr,
-                                       product_of_gaussians)
+from rearrange_drake.lfd.tpgmm import (TPGMM, FrameError, GaussianMixture, TaskFrame,
+                                       binned_paths, gmr, product_of_gaussians)
 
 
 def bowed_path(start, goal, bow=0.15, n=100, noise=0.0, rng=None):
@@ -61,6 +61,41 @@ def test_em_increases_log_likelihood_monotonically_and_moves_the_means():
     assert ll[-1] > ll[0] + 0.1
     assert np.abs(model.means - initial_means).max() > 1e-3  # EM writes the means back
     assert np.abs(model.covs).max() > 0 and np.isclose(model.priors.sum(), 1.0)
+
+
+def test_binned_paths_match_the_model():
+    demos = demo_set()
+    z = TPGMM.project(demos[:6])
+    held = demos[7]
+    scales = [0.0, 1e-3, 1e-2]
+    for k in (1, 3, 8):
+        paths = binned_paths(z, held.frames, held.t, k, 1e-8, 1e-4, scales)
+        for r, path in zip(scales, paths):
+            model = TPGMM(k, reg=1e-8, reg_init=1e-4, max_iter=0, reg_scale=r)
+            fit = model.fit_data(z)
+            assert fit.iterations == 0 and fit.converged
+            np.testing.assert_allclose(path, model.reproduce(held.frames, held.t)[0], atol=1e-9)
+
+
+def test_reg_scale_follows_the_data_units():
+    demos = demo_set(n=4)
+    z = TPGMM.project(demos)
+    # No absolute floors (reg, reg_init), so that only reg_scale regularises.
+    a, b = (TPGMM(4, reg=0.0, reg_init=0.0, reg_scale=1e-2, max_iter=3) for _ in range(2))
+    a.fit_data(z)
+    scaled = z.copy()
+    scaled[:, :, 1:] *= 1000.0  # metres to millimetres
+    b.fit_data(scaled)
+    np.testing.assert_allclose(b.means[:, :, 1:], 1000 * a.means[:, :, 1:], rtol=1e-6)
+    np.testing.assert_allclose(b.covs[:, :, 1:, 1:], 1e6 * a.covs[:, :, 1:, 1:], rtol=1e-5)
+    # The ridge itself: 1 % of each frame's mean spatial variance on space, at initialisation.
+    ridged, plain = (TPGMM(4, reg=0.0, reg_init=0.0, reg_scale=r, max_iter=0) for r in (1e-2, 0))
+    ridged.fit_data(z)
+    plain.fit_data(z)
+    for p in range(z.shape[0]):
+        spatial = 1e-2 * z[p, :, 1:].var(axis=0).mean()
+        np.testing.assert_allclose(ridged.covs[p, :, 1:, 1:] - plain.covs[p, :, 1:, 1:],
+                                   np.broadcast_to(spatial * np.eye(2), (4, 2, 2)), rtol=1e-9)
 
 
 def test_covariances_map_as_a_sigma_a_transpose():
@@ -157,15 +192,16 @@ def test_kl_divergence_closed_form():
 def test_demonstrations_that_would_leave_the_workspace_are_dropped():
     # Half the demonstrations bow far to one side: carried to a bowed move near the top of
     # a 1.3-wide workspace, they leave it, and so does the path of all eight. (No KL pruning:
-    # threshold above 1, so only the workspace decides.)
+    # threshold above 1, so only the workspace decides; the capacity fixed, so one path.)
     demos = demo_set(n=4, seed=1, bow=0.1) + demo_set(n=4, seed=2, bow=1.5)
     frames = start_goal_frames(bowed_path([-0.6, 0.5], [0.6, 0.5], bow=0.5))
     times = np.linspace(0, 1, 100)
     box = ((-1.3, -1.3), (1.3, 1.3))
-    plain = generate_path(demos, frames, times, LfdConfig(n_states=8, threshold=1.5)).path
+    fixed = dict(n_states=8, reg_scale=0.0, threshold=1.5)
+    plain = generate_path(demos, frames, times, LfdConfig(**fixed)).path
     assert np.abs(plain).max() > 1.3
-    result = generate_path(demos, frames, times, LfdConfig(n_states=8, threshold=1.5,
-                                                           workspace=box, end_tolerance=0.05))
+    result = generate_path(demos, frames, times, LfdConfig(**fixed, workspace=box,
+                                                           end_tolerance=0.05))
     assert np.abs(result.path).max() <= 1.3
     assert result.selection.outside == [4, 5, 6, 7] and result.selection.kept == [0, 1, 2, 3]
     assert np.linalg.norm(result.path[0] - [-0.6, 0.5]) < 0.05

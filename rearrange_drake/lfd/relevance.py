@@ -21,6 +21,14 @@
 What gets pruned are demonstrations (their frame sets), not frames. `generate_path_from`
 tries datasets in turn (e.g. the oriented long set, then the short one) until the path fits
 the workspace.
+
+Capacity. The number of states, the covariance regularisation (`reg_scale`, relative to the
+data's variance) and the relevance threshold are not constants: unless fixed in LfdConfig,
+`generate_path` chooses them per call from the demonstrations alone, by grouped
+leave-one-out cross-validation of the whole pipeline (lfd/selection.py) over
+`state_grid` x `reg_grid` x `threshold_grid`, and returns the weighted mean path of the
+best-scored capacities. Scoring runs each candidate's pipeline on its time-binned TPGMMs (EM's
+starting point, no EM: a tenth of the cost); the members of the final path run EM.
 """
 
 import dataclasses as dc
@@ -28,19 +36,33 @@ import math
 
 import numpy as np
 
-from rearrange_drake.lfd.tpgmm import TPGMM
+from rearrange_drake.lfd import selection as cv
+from rearrange_drake.lfd.tpgmm import TPGMM, binned_paths
+
+PAPER_THRESHOLD = 0.6  # the paper's normalised-KL threshold (its code used 0.8)
 
 
 @dc.dataclass
 class LfdConfig:
-    n_states: int = 12
+    n_states: int | None = None  # None: chosen per fit from state_grid (module docstring)
+    state_grid: tuple = (1, 2, 3, 4, 6, 8, 12)  # at most a scoring demonstration's points
+    reg_scale: float | None = None  # covariance ridge relative to the data's variance
+    # (TPGMM); None: chosen from reg_grid
+    reg_grid: tuple = (0.0, 1e-3, 1e-2)
     fit_points: int = 34  # fit on about this many points per demonstration (every k-th point):
     # the learned shape barely changes, EM gets k times faster
     max_iter: int = 15
     tol: float = 1e-4  # EM stops when the mean log-likelihood per point moves less than this
     reg: float = 1e-8
     reg_init: float = 1e-4
-    threshold: float = 0.6  # normalised KL above which a demonstration is irrelevant
+    threshold: float | None = None  # normalised KL above which a demonstration is irrelevant;
+    # None: chosen from threshold_grid (select_relevant alone reads None as PAPER_THRESHOLD)
+    threshold_grid: tuple = (PAPER_THRESHOLD, math.inf)  # inf: none irrelevant by KL
+    cv_holdouts: int = 6  # at most this many held-out groups score the capacities
+    cv_points: int = 12  # capacities are scored on about this many points per demonstration
+    max_members: int = 8  # at most this many capacities share the path (each an EM fit) ...
+    member_points: int = 1200  # ... and no more than fit this many (thinned) points in all:
+    # with many demonstrations one path (test_members_fit_a_point_budget)
     max_drop_fraction: float = 0.5
     min_keep: int = 3
     redundancy_tol: float = 1e-6  # demonstrations this close (RMS, in data units) repeat
@@ -83,58 +105,78 @@ def _subsample(demo, fit_points: int):
     return dc.replace(demo, t=demo.t[idx], x=demo.x[idx])
 
 
-def new_model(config: LfdConfig) -> TPGMM:
+def new_model(config: LfdConfig, em: bool = True) -> TPGMM:
+    """The TPGMM of a config whose capacity is fixed (see resolve); em=False: no EM, the
+    time-binned initialisation (what cross-validation scores)."""
+    if config.n_states is None:
+        raise ValueError("n_states is not chosen yet: resolve the config first")
     return TPGMM(config.n_states, reg=config.reg, reg_init=config.reg_init,
-                 max_iter=config.max_iter, tol=config.tol)
+                 max_iter=config.max_iter if em else 0, tol=config.tol,
+                 reg_scale=config.reg_scale or 0.0)
 
 
-def fit_tpgmm(demos, config: LfdConfig, start_from: TPGMM | None = None) -> TPGMM:
+def fit_tpgmm(demos, config: LfdConfig, start_from: TPGMM | None = None,
+              em: bool = True, cache: dict | None = None) -> TPGMM:
     """start_from: a model fitted on a superset of these demonstrations (a refit after some
-    were dropped starts from it: fewer EM iterations to the same kind of optimum)."""
-    model = new_model(config)
-    if start_from is not None:  # it starts near an optimum: a third of the iterations
+    were dropped starts from it: fewer EM iterations to the same kind of optimum). A config
+    whose capacity is open is resolved on these demonstrations first. cache: see _project."""
+    if not demos:
+        raise ValueError("no demonstrations to fit")
+    config = resolve(config, demos, select=False)  # a fit needs no threshold
+    model = new_model(config, em)
+    em = em and model.max_iter > 0
+    if start_from is not None and em:  # it starts near an optimum: a third of the iterations
         model.max_iter = max(model.min_iter, config.max_iter // WARM_ITERATION_SHARE)
-    model.fit([_subsample(d, config.fit_points) for d in demos], start_from)
+    model.fit_data(_project([_subsample(d, config.fit_points) for d in demos], cache),
+                   start_from if em else None)
     return model
+
+
+def _project(demos, cache: dict | None = None) -> np.ndarray:
+    """TPGMM.project(demos), each demonstration's part kept in cache (id -> (demo, data)) when
+    given: cross-validation fits the same demonstrations over and over."""
+    if len({len(d.frames) for d in demos}) != 1:
+        raise ValueError("every demonstration needs the same number of frames")
+    if cache is None:
+        return TPGMM.project(demos)
+    parts = []
+    for d in demos:
+        entry = cache.get(id(d))
+        if entry is None or entry[0] is not d:  # the entry holds d: its id stays d's
+            entry = cache[id(d)] = (d, TPGMM.project([d]))
+        parts.append(entry[1])
+    return np.concatenate(parts, axis=1)
 
 
 WARM_ITERATION_SHARE = 3
 
 
 def _redundant_indices(demos, tol: float) -> set[int]:
+    """Demonstrations that repeat an earlier one (same path and frames, within tol)."""
     redundant = set()
-    for i, a in enumerate(demos):
-        for j in range(i):
-            b = demos[j]
-            if j in redundant or a.x.shape != b.x.shape:
-                continue
-            if math.sqrt(np.mean((a.x - b.x) ** 2)) >= tol:
-                continue  # the cheap test first: frames are compared only for equal paths
-            if all(np.allclose(fa.A, fb.A, atol=tol) and np.allclose(fa.b, fb.b, atol=tol)
-                   for fa, fb in zip(a.frames, b.frames)):
-                redundant.add(i)
+    by_shape = {}
+    for i, d in enumerate(demos):
+        by_shape.setdefault(d.x.shape, []).append(i)
+    for members in by_shape.values():
+        if len(members) < 2:
+            continue
+        x = np.stack([demos[i].x for i in members])
+        # The cheap test first, all pairs at once: frames are compared only for equal paths.
+        rms = np.sqrt(np.mean((x[:, None] - x[None]) ** 2, axis=(2, 3)))
+        for a in range(len(members)):
+            for b in np.flatnonzero(rms[a, :a] < tol):
+                i, j = members[a], members[b]
+                if j in redundant:
+                    continue
+                if all(np.allclose(fa.A, fb.A, atol=tol) and np.allclose(fa.b, fb.b, atol=tol)
+                       for fa, fb in zip(demos[i].frames, demos[j].frames)):
+                    redundant.add(i)
+                    break
     return redundant
 
 
-def demo_state_gaussians(model: TPGMM, demo, reg: float, gamma=None):
-    """Per state, the responsibility-weighted Gaussian of a demonstration's points in each of
-    its frames: means (P, K, D), covariances (P, K, D, D). gamma: its responsibilities (T, K)
-    when already known."""
-    if gamma is None:
-        gamma = model.responsibilities(demo)
-    weight = gamma.sum(axis=0) + 1e-12
-    means, covs = [], []
-    for frame in demo.frames:
-        local = frame.to_local(demo.data)
-        mean = gamma.T @ local / weight[:, None]
-        diff = local[None, :, :] - mean[:, None, :]
-        cov = np.einsum("nk,kna,knb->kab", gamma, diff, diff) / weight[:, None, None]
-        means.append(mean)
-        covs.append(cov + reg * np.eye(local.shape[1]))
-    return np.array(means), np.array(covs)
-
-
-def select_relevant(model: TPGMM, demos, new_frames, config: LfdConfig) -> Selection:
+def select_relevant(model: TPGMM, demos, new_frames, config: LfdConfig,
+                    cache: dict | None = None) -> Selection:
     """Scores every demonstration against the new frames and splits them (steps 2-3)."""
     sp = slice(1, None)  # spatial dimensions; time is shared
     trial = model.mixture_in(new_frames)
@@ -142,26 +184,23 @@ def select_relevant(model: TPGMM, demos, new_frames, config: LfdConfig) -> Selec
     trial_means = np.stack([f.to_local(trial.means)[:, sp] for f in new_frames])
     trial_covs = np.stack([(f.A.T @ trial.covs @ f.A)[:, sp, sp] for f in new_frames])
     redundant = _redundant_indices(demos, config.redundancy_tol)
-    gammas = model.responsibilities_of(demos)
-    costs = []
-    for m, demo in enumerate(demos):
-        if m in redundant:
-            costs.append(math.nan)
-            continue
-        means, covs = demo_state_gaussians(model, demo, config.reg_init, gammas[m])
-        try:
-            costs.append(float(kl_gaussian(trial_means, trial_covs, means[:, :, sp],
-                                           covs[:, :, sp, sp]).sum()))
-        except np.linalg.LinAlgError:  # not positive definite: a multicollinear, redundant pair
-            redundant.add(m)
-            costs.append(math.nan)
+    costs = _kl_costs(model, _project(demos, cache), [len(d.t) for d in demos], trial_means,
+                      trial_covs, config.reg_init)
+    for m in range(len(demos)):
+        if m in redundant or not math.isfinite(costs[m]):
+            redundant.add(m)  # not positive definite: a multicollinear, redundant pair
+            costs[m] = math.nan
     valid = [m for m in range(len(demos)) if m not in redundant]
+    if not valid:  # no demonstration could be scored (singular covariances): keep them all
+        redundant, valid = set(), list(range(len(demos)))
+        costs = [math.nan] * len(demos)
     values = np.array([costs[m] for m in valid])
     span = values.max() - values.min() if len(values) else 0.0
     normalised = [math.nan] * len(demos)
     for m, v in zip(valid, values):
         normalised[m] = float((v - values.min()) / span) if span > 0 else 0.0
-    over = sorted((m for m in valid if normalised[m] > config.threshold),
+    threshold = PAPER_THRESHOLD if config.threshold is None else config.threshold
+    over = sorted((m for m in valid if normalised[m] > threshold),
                   key=lambda m: -normalised[m])
     max_drop = min(int(config.max_drop_fraction * len(valid)),
                    max(0, len(valid) - config.min_keep))
@@ -170,36 +209,178 @@ def select_relevant(model: TPGMM, demos, new_frames, config: LfdConfig) -> Selec
     return Selection(kept, irrelevant, sorted(redundant), [float(c) for c in costs], normalised)
 
 
+def _kl_costs(model: TPGMM, z: np.ndarray, lengths, trial_means, trial_covs,
+              reg: float) -> list[float]:
+    """Eq. 11's cost of each demonstration (its data z (P, N, D), stacked, `lengths` points
+    each), from one E-step over all of them: the sum over states and frames of
+    KL(trial || the demonstration's own state Gaussian), spatial dimensions; nan where a
+    covariance is not positive definite."""
+    gamma = np.exp(model._e_step(z)[0])  # (N, K)
+    n_demos = len(lengths)
+    starts = np.r_[0, np.cumsum(lengths)[:-1]]  # the demonstrations lie one after another
+    local = z[:, :, 1:]  # (P, N, d)
+    n_frames, n, d = local.shape
+    k = gamma.shape[1]
+    # Responsibility-weighted first and second moments per demonstration: sums over each
+    # one's rows (reduceat: no BLAS call, whose threads cost more than these small sums).
+    weight = np.add.reduceat(gamma, starts, axis=0) + 1e-12  # (M, K)
+    first = np.add.reduceat(gamma[None, :, :, None] * local[:, :, None, :], starts, axis=1)
+    outer = local[:, :, :, None] * local[:, :, None, :]
+    second = np.add.reduceat(gamma[None, :, :, None, None] * outer[:, :, None], starts,
+                             axis=1)
+    means = np.moveaxis(first, 0, 1) / weight[:, None, :, None]  # (M, P, K, d)
+    second = np.moveaxis(second, 0, 1)
+    covs = (second / weight[:, None, :, None, None]
+            - means[..., :, None] * means[..., None, :])
+    covs = 0.5 * (covs + np.swapaxes(covs, -1, -2)) + reg * np.eye(d)
+    try:
+        return [float(c) for c in kl_gaussian(trial_means[None], trial_covs[None], means,
+                                               covs).sum(axis=(1, 2))]
+    except np.linalg.LinAlgError:  # find which demonstrations fail, one at a time
+        out = []
+        for m in range(n_demos):
+            try:
+                out.append(float(kl_gaussian(trial_means, trial_covs, means[m], covs[m]).sum()))
+            except np.linalg.LinAlgError:
+                out.append(math.nan)
+        return out
+
+
 @dc.dataclass
 class LfdResult:
     path: np.ndarray  # (T, d)
     covs: np.ndarray  # (T, d, d)
-    selection: Selection | None
+    selection: Selection | None  # of the heaviest capacity
+    capacities: list = dc.field(default_factory=list)  # [(n_states, reg_scale, threshold,
+    # weight)] whose paths were averaged, heaviest first
 
+
+# ---------------------------------------------------------------- capacity
+
+def _grids(config: LfdConfig, demos, select: bool):
+    """The values searched for each capacity choice: the config's own where set, else its
+    grid (states at most a scoring demonstration's points; the threshold only matters with
+    selection, and inf, no pruning, comes first: the default a finite one must beat)."""
+    points = min(len(_subsample(d, config.cv_points).t) for d in demos)
+    states = [config.n_states] if config.n_states is not None else \
+        [k for k in config.state_grid if k <= points] or [1]
+    regs = [config.reg_scale] if config.reg_scale is not None else list(config.reg_grid)
+    if config.threshold is not None or not select:
+        thresholds = [config.threshold]
+    else:
+        thresholds = [math.inf] + [th for th in config.threshold_grid if th != math.inf]
+    return states, regs, thresholds
+
+
+def capacities(demos, config: LfdConfig, select: bool = True,
+               validation=()) -> list[tuple[LfdConfig, float]]:
+    """(config, weight) of the capacities whose paths make the result, chosen from the
+    demonstrations (and validation demonstrations) alone, heaviest first.
+
+    1. Every (n_states, reg_scale) is scored on the held-out cases of lfd/selection.py (the
+       demonstrations thinned to about cv_points points) by its time-binned TPGMM (no
+       relevance step) and weighted by cv.capacity_weights; the heaviest, at most
+       max_members and member_points // (points fitted per member), make the path.
+    2. With selection and an open threshold, each finite threshold of the grid is scored with
+       the heaviest capacity's whole pipeline; it replaces inf (no pruning) only where it is
+       better on the held-out cases by more than their standard error (pruning throws
+       demonstrations away: it must earn that).
+    """
+    states, regs, thresholds = _grids(config, demos, select)
+    pairs = [(k, r) for k in states for r in regs]
+    fixed = lambda k, r, th: dc.replace(config, n_states=k, reg_scale=r, threshold=th)  # noqa: E731
+    if len(pairs) == 1 and len(thresholds) == 1:
+        return [(fixed(*pairs[0], thresholds[0]), 1.0)]
+    thinned = [_subsample(d, config.cv_points) for d in demos]
+    cases = cv.holdout_cases(thinned, [_subsample(v, config.cv_points) for v in validation],
+                             config.cv_holdouts)
+    if not cases:
+        return [(fixed(*pairs[0], thresholds[0]), 1.0)]
+    cache = {}
+    errors = np.empty((len(states), len(regs), len(cases)))
+    for c, (train, held) in enumerate(cases):
+        z = _project(train, cache)
+        for i, k in enumerate(states):
+            paths = binned_paths(z, held.frames, held.t, k, config.reg, config.reg_init, regs)
+            errors[i, :, c] = np.linalg.norm(paths - held.x[None], axis=2).mean(axis=1)
+    errors = errors.reshape(len(pairs), len(cases))
+    fitted = sum(len(_subsample(d, config.fit_points).t) for d in demos)
+    members = cv.heaviest(cv.capacity_weights(errors),
+                          max(1, min(config.max_members, config.member_points // fitted)))
+    threshold = thresholds[0]
+    if len(thresholds) > 1:
+        best, base = pairs[members[0][0]], errors[members[0][0]]
+        for th in thresholds[1:]:
+            pruned = np.array([cv.mean_error(
+                _generate(train, held.frames, held.t, fixed(*best, th), True, em=False,
+                          cache=cache).path,
+                held.x) for train, held in cases])
+            if cv.clearly_better(pruned, base):
+                threshold, base = th, pruned
+    return [(fixed(*pairs[m], threshold), w) for m, w in members]
+
+
+def resolve(config: LfdConfig, demos, select: bool = True) -> LfdConfig:
+    """The config with the heaviest capacity chosen on these demonstrations."""
+    if config.n_states is not None and config.reg_scale is not None and \
+            (config.threshold is not None or not select):
+        return config
+    return capacities(demos, config, select)[0][0]
+
+
+# ---------------------------------------------------------------- paths
 
 def generate_path(demos, new_frames, times, config: LfdConfig | None = None,
-                  select: bool = True) -> LfdResult:
-    """Alg. 2: fit, select relevant demonstrations, refit, reproduce. `select=False` is the
-    classic TPGMM (all demonstrations)."""
+                  select: bool = True, validation=()) -> LfdResult:
+    """Alg. 2: fit, select relevant demonstrations, refit, reproduce, for each capacity chosen
+    from the demonstrations (and `validation` demonstrations, used only to score capacities);
+    the result is their weighted mean. `select=False` is the classic TPGMM (all
+    demonstrations). With a workspace, capacities whose path is not usable are left out
+    while some path is."""
     config = config or LfdConfig()
-    model = fit_tpgmm(demos, config)
+    members = [(_generate(demos, new_frames, times, c, select), c, w)
+               for c, w in capacities(demos, config, select, validation)]
+    if config.workspace is not None:
+        fine = [m for m in members if usable(m[0].path, new_frames, config)]
+        members = fine or members
+    weights = np.array([w for _, _, w in members])
+    weights /= weights.sum()
+    paths = np.stack([r.path for r, _, _ in members])
+    path = np.einsum("m,mtd->td", weights, paths)
+    spread = paths - path[None]
+    # Law of total covariance over the members.
+    covs = (np.einsum("m,mtab->tab", weights, np.stack([r.covs for r, _, _ in members]))
+            + np.einsum("m,mta,mtb->tab", weights, spread, spread))
+    return LfdResult(path, covs, members[0][0].selection,
+                     [(c.n_states, c.reg_scale, c.threshold, float(w))
+                      for (_, c, _), w in zip(members, weights)])
+
+
+def _generate(demos, new_frames, times, config: LfdConfig, select: bool,
+              em: bool = True, cache: dict | None = None) -> LfdResult:
+    """One capacity's path (config fully fixed). em=False: time-binned fits, no workspace
+    step (what cross-validation scores). cache: see _project."""
+    # Fit and score on the same thinned points.
+    thinned = [_subsample(d, config.fit_points) for d in demos]
+    model = fit_tpgmm(thinned, config, em=em, cache=cache)
     selection = None
-    if select:
-        # Score on the same thinned points the model was fitted on.
-        thinned = [_subsample(d, config.fit_points) for d in demos]
-        selection = select_relevant(model, thinned, new_frames, config)
+    if select and config.threshold != math.inf:  # inf: no relevance step at all
+        selection = select_relevant(model, thinned, new_frames, config, cache)
         if len(selection.kept) < len(demos):
-            model = fit_tpgmm([demos[m] for m in selection.kept], config, start_from=model)
+            model = fit_tpgmm([thinned[m] for m in selection.kept], config, start_from=model,
+                              em=em, cache=cache)
     path, covs = model.reproduce(new_frames, times)
+    if not em:
+        return LfdResult(path, covs, selection)
     if select and config.workspace is not None and not usable(path, new_frames, config):
-        kept = selection.kept  # select is set, so there is a selection
+        kept = selection.kept if selection else list(range(len(demos)))
         fits = [m for m in kept if inside(transfer(demos[m], new_frames), config.workspace)]
         if config.min_keep <= len(fits) < len(kept):
             refit = fit_tpgmm([demos[m] for m in fits], config, start_from=model)
             path2, covs2 = refit.reproduce(new_frames, times)
             if usable(path2, new_frames, config):
                 path, covs = path2, covs2
-                selection = dc.replace(selection, kept=fits,
+                selection = dc.replace(selection or Selection(kept, [], [], [], []), kept=fits,
                                        outside=sorted(set(kept) - set(fits)))
     return LfdResult(path, covs, selection)
 
@@ -230,10 +411,12 @@ def transfer(demo, new_frames) -> np.ndarray:
     return ((1 - s) * first.T + s * last.T)[:, 1:]
 
 
-def generate_path_from(datasets, new_frames, config: LfdConfig) -> tuple[LfdResult, int]:
+def generate_path_from(datasets, new_frames, config: LfdConfig | None = None
+                       ) -> tuple[LfdResult, int]:
     """generate_path on each dataset in turn until a path is usable (inside the workspace,
     ends at the frames; the first one's path when none is); the result and the index of the
     dataset used. Each dataset is reproduced over its own time span, at its own sample count."""
+    config = config or LfdConfig()
     first = None
     for k, demos in enumerate(datasets):  # bounded by the datasets
         times = np.linspace(demos[0].t[0], demos[0].t[-1], len(demos[0].t))

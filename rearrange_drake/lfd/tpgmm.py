@@ -117,27 +117,34 @@ class FitResult:
 
 
 class TPGMM:
-    """A TPGMM with K states over P frames, fitted by EM (paper eqs. 1-3)."""
+    """A TPGMM with K states over P frames, fitted by EM (paper eqs. 1-3).
+
+    Covariances are regularised by `reg` (absolute, on every dimension) plus `reg_scale` times
+    the data's variance in each frame: its mean spatial variance on space, the time variance on
+    time (a ridge that scales with the data, so one value suits metres and millimetres alike).
+    max_iter=0 leaves the model at its time-binned (or k-means) initialisation.
+    """
 
     def __init__(self, n_states: int = 12, reg: float = 1e-8, reg_init: float = 1e-4,
                  max_iter: int = 100, min_iter: int = 5, tol: float = 1e-5,
-                 init: str = "time"):
+                 init: str = "time", reg_scale: float = 0.0):
         if init not in ("time", "kmeans"):
             raise ValueError(f"init must be 'time' or 'kmeans', not {init!r}")
         self.n_states, self.reg, self.reg_init = n_states, reg, reg_init
+        self.reg_scale = reg_scale
         self.max_iter, self.min_iter, self.tol, self.init = max_iter, min_iter, tol, init
         self.priors = self.means = self.covs = None  # (K,), (P, K, D), (P, K, D, D)
+        self._ridge = None  # (P, D, D): the regularisation of the data being fitted
 
     # ------------------------------------------------------------ fitting
 
     @staticmethod
     def project(demos) -> np.ndarray:
         """Stacks every demonstration's data in each of its frames: (P, N, D)."""
-        per_frame = []
         n_frames = len(demos[0].frames)
-        for p in range(n_frames):
-            per_frame.append(np.concatenate([d.frames[p].to_local(d.data) for d in demos]))
-        return np.stack(per_frame)
+        data = [d.data for d in demos]  # built once per demonstration, not once per frame
+        return np.stack([np.concatenate([d.frames[p].to_local(x) for d, x in zip(demos, data)])
+                         for p in range(n_frames)])
 
     def fit(self, demos, start_from: "TPGMM | None" = None) -> FitResult:
         """EM on the demonstrations; start_from: a model of the same shape (e.g. fitted on a
@@ -151,6 +158,7 @@ class TPGMM:
     def fit_data(self, z: np.ndarray, start_from: "TPGMM | None" = None) -> FitResult:
         n_frames, n, dim = z.shape
         k = min(self.n_states, n)
+        self._ridge = ridge(z, self.reg, self.reg_scale)
         if start_from is not None and start_from.means is not None and \
                 start_from.means.shape == (n_frames, k, dim):
             self.priors = start_from.priors.copy()
@@ -158,7 +166,7 @@ class TPGMM:
         else:
             self._initialise(z, k)
         history: list[float] = []
-        converged = False
+        converged = self.max_iter == 0
         outer = (z[:, :, :, None] * z[:, :, None, :]).reshape(n_frames, n, dim * dim)
         for it in range(self.max_iter):
             log_gamma, ll = self._e_step(z)
@@ -174,27 +182,17 @@ class TPGMM:
 
     def _initialise(self, z: np.ndarray, k: int) -> None:
         n_frames, n, dim = z.shape
+        self._ridge = ridge(z, self.reg, self.reg_scale)
         if self.init == "time":
-            order = np.argsort(z[0, :, 0], kind="stable")
-            labels = np.empty(n, int)
-            labels[order] = np.minimum((np.arange(n) * k) // n, k - 1)
+            labels = time_bins(z[0, :, 0], k)
         else:
             labels = _kmeans_labels(np.concatenate(list(z), axis=1), k)
-        self.priors = np.zeros(k)
-        self.means = np.zeros((n_frames, k, dim))
-        self.covs = np.zeros((n_frames, k, dim, dim))
-        for j in range(k):
-            members = labels == j
-            if not members.any():  # an empty k-means cluster: seed it from a random datum
-                members = np.zeros(n, bool)
-                members[j * n // k] = True
-            self.priors[j] = members.mean()
-            for p in range(n_frames):
-                pts = z[p, members]
-                self.means[p, j] = pts.mean(axis=0)
-                cov = np.cov(pts.T) if len(pts) > 1 else np.zeros((dim, dim))
-                self.covs[p, j] = np.atleast_2d(cov) + self.reg_init * np.eye(dim)
-        self.priors = np.maximum(self.priors, 1e-12)
+            for j in range(k):  # an empty k-means cluster: seed it from a datum
+                if not (labels == j).any():
+                    labels[j * n // k] = j
+        priors, self.means, cov = label_moments(z, labels, k)
+        self.covs = cov + self.reg_init * np.eye(dim) + self._ridge[:, None]
+        self.priors = np.maximum(priors, 1e-12)
         self.priors /= self.priors.sum()
 
     def _e_step(self, z: np.ndarray):
@@ -214,16 +212,11 @@ class TPGMM:
             second = (gamma.T @ outer[p]).reshape(-1, dim, dim)
             covs = second / weight[:, None, None] - np.einsum("ka,kb->kab", means, means)
             self.means[p] = means
-            self.covs[p] = 0.5 * (covs + np.transpose(covs, (0, 2, 1))) + self.reg * np.eye(dim)
+            self.covs[p] = 0.5 * (covs + np.transpose(covs, (0, 2, 1))) + self._ridge[p]
 
     def responsibilities(self, demo) -> np.ndarray:
         """gamma (T, K): how much each state explains each point of one demonstration."""
         return np.exp(self._e_step(self.project([demo]))[0])
-
-    def responsibilities_of(self, demos) -> list[np.ndarray]:
-        """responsibilities of each demonstration, from one E-step over all of them."""
-        gamma = np.exp(self._e_step(self.project(demos))[0])
-        return np.split(gamma, np.cumsum([len(d.t) for d in demos])[:-1])
 
     def log_likelihood(self, demos) -> float:
         z = self.project(demos)
@@ -247,6 +240,85 @@ class TPGMM:
         mixture = self.mixture_in(frames)
         dim = mixture.means.shape[1]
         return gmr(mixture, np.asarray(times, float).reshape(-1, 1), [0], range(1, dim))
+
+
+def label_moments(z: np.ndarray, labels: np.ndarray, k: int):
+    """Shares (K,), means (P, K, D) and unbiased covariances (P, K, D, D; zero for a one-point
+    state) of the data z (P, N, D) grouped by labels in [0, k), none of them empty."""
+    n_frames, n, dim = z.shape
+    # Sums over each state's rows, sorted by state (reduceat: no BLAS call, whose threads cost
+    # more than these small sums); every state in [0, k) holds at least one row.
+    order = np.argsort(labels, kind="stable")
+    counts = np.bincount(labels, minlength=k).astype(float)
+    starts = np.r_[0, np.cumsum(counts)[:-1]].astype(int)
+    zs = z[:, order]
+    means = np.add.reduceat(zs, starts, axis=1) / counts[None, :, None]  # (P, K, D)
+    second = np.add.reduceat(zs[:, :, :, None] * zs[:, :, None, :], starts, axis=1)
+    scatter = second - counts[None, :, None, None] * np.einsum("pka,pkb->pkab", means, means)
+    cov = np.where(counts[None, :, None, None] > 1,
+                   scatter / np.maximum(counts - 1, 1)[None, :, None, None], 0.0)
+    return counts / n, means, 0.5 * (cov + np.transpose(cov, (0, 1, 3, 2)))
+
+
+def binned_paths(z: np.ndarray, frames, times, n_states: int, reg: float, reg_init: float,
+                 reg_scales) -> np.ndarray:
+    """Paths (R, T, d) of the time-binned TPGMMs (no EM) on data z (P, N, D), one per
+    reg_scale, reproduced for `frames` at `times`: TPGMM(n_states, reg, reg_init, max_iter=0,
+    reg_scale=r).fit_data(z) then .reproduce(frames, times), batched over r (what
+    cross-validation scores for every capacity; test_binned_paths_match_the_model)."""
+    n_frames, n, dim = z.shape
+    k = min(n_states, n)
+    priors, means, cov = label_moments(z, time_bins(z[0, :, 0], k), k)
+    cov = cov + reg_init * np.eye(dim)
+    ridges = ridge(z, reg, np.asarray(reg_scales, float))  # (R, P, D, D)
+    covs = cov[None] + ridges[:, :, None]  # (R, P, K, D, D)
+    priors = np.maximum(priors, 1e-12)
+    priors /= priors.sum()
+    A = np.stack([f.A for f in frames])
+    b = np.stack([f.b for f in frames])
+    world_means = np.einsum("pab,pkb->pka", A, means) + b[:, None, :]
+    world_covs = A[None, :, None] @ covs @ np.transpose(A, (0, 2, 1))[None, :, None]
+    precisions = np.linalg.inv(world_covs)
+    prod_covs = np.linalg.inv(precisions.sum(axis=1))  # (R, K, D, D)
+    prod_means = np.einsum("rkab,rkb->rka", prod_covs,
+                           np.einsum("rpkab,pkb->rka", precisions, world_means))
+    return _gmr_on_time(priors, prod_means, prod_covs, np.asarray(times, float))
+
+
+def _gmr_on_time(priors, means, covs, t):
+    """gmr(GaussianMixture(priors, means[r], covs[r]), t, [0], space)'s means for a batch of
+    mixtures (R, K, D), (R, K, D, D) sharing their priors: (R, T, D - 1)."""
+    var_t = covs[:, :, 0, 0]  # (R, K)
+    diff = t[None, :, None] - means[:, None, :, 0]  # (R, T, K)
+    log_h = (np.log(priors)[None, None, :]
+             - 0.5 * (diff ** 2 / var_t[:, None, :] + np.log(var_t)[:, None, :] + LOG_2PI))
+    log_h -= log_h.max(axis=2, keepdims=True)
+    h = np.exp(log_h)
+    h /= h.sum(axis=2, keepdims=True)
+    gain = covs[:, :, 1:, 0] / var_t[:, :, None]  # (R, K, d)
+    cond = means[:, None, :, 1:] + diff[..., None] * gain[:, None]  # (R, T, K, d)
+    return np.einsum("rtk,rtkd->rtd", h, cond)
+
+
+def ridge(z: np.ndarray, reg: float, reg_scale) -> np.ndarray:
+    """(P, D, D): reg on every dimension plus reg_scale times frame p's variance (time on
+    time, the mean over the spatial dimensions on space); (R, P, D, D) for an array of R
+    reg_scales."""
+    n_frames, _, dim = z.shape
+    scales = np.asarray(reg_scale, float)
+    var = z.var(axis=1)  # (P, D)
+    per_dim = np.concatenate([var[:, :1], np.repeat(var[:, 1:].mean(axis=1, keepdims=True),
+                                                    dim - 1, axis=1)], axis=1)
+    diag = reg + scales[..., None, None] * per_dim  # (..., P, D)
+    return diag[..., :, None] * np.eye(dim)
+
+
+def time_bins(t: np.ndarray, k: int) -> np.ndarray:
+    """Labels of k states holding equal shares of the data in time order (the 'time' init)."""
+    n = len(t)
+    labels = np.empty(n, int)
+    labels[np.argsort(t, kind="stable")] = np.minimum((np.arange(n) * k) // n, k - 1)
+    return labels
 
 
 def _logsumexp_rows(a: np.ndarray) -> np.ndarray:
