@@ -239,16 +239,36 @@ def _bench(tmp_path, *args):
 @needs_tp
 def test_bench_lfd_tp_promp_small(tmp_path):
     res = _bench(tmp_path, "lfd-tp-promp", "--splits", "3")
-    m = res["metrics"]
+    m, targets = res["metrics"], res["targets"]
     for key in ("ours_shoot_start_mm", "tpgmm_sweep_mean_mm", "promp_shoot_dtw_mm",
-                "ours_sweep_end_sd_mm"):
+                "ours_sweep_end_sd_mm", "tpgmm4_sweep_dtw_mm", "ours_synth_mean_mm",
+                "tpgmm_synth_end_mm", "ours_fixed12_synth_mean_mm"):
         assert np.isfinite(m[key]) and m[key] > 0
     assert m["promp_shoot_mean_mm"] > m["ours_shoot_mean_mm"]
-    assert res["targets"]["ours_shoot_mean_mm"]["value"] == 40
+    assert targets["ours_shoot_mean_mm"]["value"] == 40
+    # Issue 16: TP-ProMP's column, every baseline, the best fixed state count, both data sets.
+    assert targets["ours_minus_tp_promp_sweep_end_mm"]["value"] == 0.0
+    assert m["ours_minus_tp_promp_sweep_mean_mm"] == pytest.approx(m["ours_sweep_mean_mm"] - 106.4)
+    for task in ("shoot", "sweep", "synth"):
+        best = min(m[f"{b}_{task}_mean_mm"] for b in ("tpgmm", "tpgmm4", "promp"))
+        assert m[f"ours_minus_best_baseline_{task}_mean_mm"] == pytest.approx(
+            m[f"ours_{task}_mean_mm"] - best)
+        k = m[f"best_fixed_states_{task}"]
+        assert m[f"ours_over_best_fixed_states_{task}_mean"] == pytest.approx(
+            m[f"ours_{task}_mean_mm"] / m[f"ours_fixed{k}_{task}_mean_mm"])
+        assert targets[f"ours_over_best_fixed_states_{task}_mean"]["value"] == 1.05
     # The reference learning curve is reported beside the protocol, without targets.
     assert m["pooled_shoot_demonstrations"] >= 7 and np.isfinite(m["pooled_n6_shoot_mean_mm"])
     assert np.isfinite(m["pooled_all_sweep_dtw_mm"])
     assert not any(k.startswith("pooled") for k in res["targets"])
+
+
+@needs_tp
+def test_bench_lfd_tp_promp_bad_states_exit_2(tmp_path):
+    result = subprocess.run([sys.executable, "-m", "rearrange_drake", "bench", "lfd-tp-promp",
+                             "--states", "0"], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2 and "--states 0" in result.stderr
+    assert "Traceback" not in result.stderr
 
 
 @needs_paper

@@ -149,3 +149,75 @@ def test_result_reports_its_capacities():
     single = generate_path(demos[:5], demos[5].frames, demos[5].t,
                            dc.replace(LfdConfig(), n_states=4, reg_scale=0.0, threshold=0.6))
     assert single.capacities == [(4, 0.0, 0.6, 1.0)]
+
+
+def test_members_fit_a_point_budget():
+    from rearrange_drake.lfd.relevance import member_count
+    config = LfdConfig()
+    assert member_count(demo_set(n=6), config) == 3  # 6 x 34 thinned points: 1200 // 204 x 1
+    assert member_count([dc.replace(d, t=d.t[:23], x=d.x[:23]) for d in demo_set(n=6)],
+                        config) == config.max_members  # Table 4's size: 6 x 23 points
+    assert member_count(demo_set(n=25), config) == 1  # the robot's datasets: one path
+
+
+def test_an_unusable_capacity_gives_way_to_the_next(monkeypatch):
+    from rearrange_drake.lfd import relevance
+    from test_tpgmm import bowed_path
+    from rearrange_drake.lfd.demos import start_goal_frames
+    demos = demo_set(n=6, seed=3, bow=1.0)  # every one bows far out: none transfers inside
+    frames = start_goal_frames(bowed_path([-0.6, 0.6], [0.6, 0.6]))
+    times = np.linspace(0, 1, 100)
+    config = LfdConfig(workspace=((-1.2, -1.2), (1.2, 1.2)), end_tolerance=0.05,
+                       member_points=1)
+    leaves = dc.replace(config, n_states=8, reg_scale=0.0, threshold=math.inf)
+    stays = dc.replace(config, n_states=12, reg_scale=0.0, threshold=math.inf)
+    assert np.abs(generate_path(demos, frames, times, leaves).path).max() > 1.2
+    assert relevance.usable(generate_path(demos, frames, times, stays).path, frames, config)
+    monkeypatch.setattr(relevance, "capacities", lambda *a, **k: [(leaves, 0.7), (stays, 0.3)])
+    result = generate_path(demos, frames, times, config)
+    assert result.capacities == [(12, 0.0, math.inf, 1.0)]
+    assert relevance.usable(result.path, frames, config)
+
+
+def test_relevance_costs_are_eq_11_per_demonstration():
+    from rearrange_drake.lfd.relevance import fit_tpgmm, kl_gaussian, select_relevant
+    demos = demo_set(n=7)
+    config = LfdConfig(n_states=5, reg_scale=0.0)
+    model = fit_tpgmm(demos, config)
+    frames = demo_set(n=1, seed=11)[0].frames
+    costs = select_relevant(model, demos, frames, config).costs
+    trial = model.mixture_in(frames)
+    for m, demo in enumerate(demos):  # the sum over states and frames, one demonstration
+        gamma = np.exp(model._e_step(model.project([demo]))[0])  # its responsibilities
+        total = 0.0
+        for f_new, f_own in zip(frames, demo.frames):
+            local = f_own.to_local(demo.data)[:, 1:]
+            w = gamma.sum(axis=0)
+            mean = gamma.T @ local / w[:, None]
+            for k in range(5):
+                diff = local - mean[k]
+                cov = (gamma[:, k, None] * diff).T @ diff / w[k] + config.reg_init * np.eye(2)
+                t_mean = f_new.to_local(trial.means)[k, 1:]
+                t_cov = (f_new.A.T @ trial.covs[k] @ f_new.A)[1:, 1:]
+                total += float(kl_gaussian(t_mean, t_cov, mean[k], cov))
+        assert costs[m] == pytest.approx(total, rel=1e-6)
+
+
+def test_frame_sets_drop_a_frame_that_carries_nothing():
+    rng = np.random.default_rng(4)
+    demos = [dc.replace(d, frames=[*d.frames, TaskFrame.planar(rng.uniform(-1, 1, 2),
+                                                               rng.uniform(0, 2 * math.pi))])
+             for d in demo_set(n=7, seed=2)]  # a third frame placed at random
+    train, held = demos[:-1], demos[-1]
+    config = LfdConfig(frame_sets=((0, 1, 2), (0, 1)))
+    members = capacities(train, config, select=False)
+    weight = {f: sum(w for c, w in members if c.frames == f) for f in config.frame_sets}
+    assert weight[(0, 1)] > weight[(0, 1, 2)]  # (the product already gives it little weight)
+    result = generate_path(train, held.frames, held.t, config, select=False)
+    assert (0, 1) in result.frames
+    err = lambda p: np.linalg.norm(p - held.x, axis=1).mean()  # noqa: E731
+    two = generate_path(train, held.frames, held.t, dc.replace(config, frame_sets=None,
+                                                               frames=(0, 1)), select=False)
+    three = generate_path(train, held.frames, held.t, select=False)
+    assert set(two.frames) == {(0, 1)} and set(three.frames) == {None}
+    assert err(two.path) < err(three.path) and err(result.path) < err(three.path)

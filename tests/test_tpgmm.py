@@ -68,8 +68,9 @@ def test_binned_paths_match_the_model():
     z = TPGMM.project(demos[:6])
     held = demos[7]
     scales = [0.0, 1e-3, 1e-2]
-    for k in (1, 3, 8):
-        paths = binned_paths(z, held.frames, held.t, k, 1e-8, 1e-4, scales)
+    states = (1, 3, 8, 40)
+    for k, paths in zip(states, binned_paths(z, held.frames, held.t, states, 1e-8, 1e-4,
+                                             scales)):
         for r, path in zip(scales, paths):
             model = TPGMM(k, reg=1e-8, reg_init=1e-4, max_iter=0, reg_scale=r)
             fit = model.fit_data(z)

@@ -14,8 +14,8 @@ alignment (which separates shape from timing). Methods:
 - tpgmm: classic TPGMM on the 2 object frames, all demonstrations
 - promp: a ProMP's mean movement (it has no task parameters)
 
-tpgmm and tpgmm4 choose their capacity the same way; `--states K` fixes the number of states
-of all three. `ours_fixed{K}_...`: ours with K states fixed, for each K of the grid (the other
+tpgmm and tpgmm4 choose their states and regularisation the same way (so tpgmm4 is ours
+without relevance selection); `--states K` fixes the number of states of all three. `ours_fixed{K}_...`: ours with K states fixed, for each K of the grid (the other
 choices still made from the data): the best of them is what the defaults are held to.
 `sweep71` repeats sweeping over the 71 splits whose training set holds no augmented copy of
 the test demonstration. The held-out trajectory is only ever used for scoring.
@@ -27,7 +27,6 @@ and all of them (`pooled_n{n}_...`, `pooled_all_...`). It uses data the protocol
 it is printed apart and carries no target.
 """
 
-import dataclasses as dc
 from pathlib import Path
 
 import numpy as np
@@ -70,12 +69,13 @@ def add_arguments(parser) -> None:
 
 
 def _config(states: int | None):
+    """The package's defaults; --states fixes the state count."""
     from rearrange_drake.lfd.relevance import LfdConfig
 
     return LfdConfig(n_states=states)
 
 
-def _predict(method: str, split4, split2, config) -> np.ndarray:
+def _predict(method: str, split4, split2, states: int | None) -> np.ndarray:
     from rearrange_drake.lfd.promp import ProMP
     from rearrange_drake.lfd.relevance import generate_path
 
@@ -83,7 +83,7 @@ def _predict(method: str, split4, split2, config) -> np.ndarray:
         return ProMP().fit([d.x for d in split4.train]).mean(split4.test_t)
     split = split2 if method == "tpgmm" else split4
     validation = [split.validation] if split.validation is not None else []
-    return generate_path(split.train, split.test_frames, split.test_t, config,
+    return generate_path(split.train, split.test_frames, split.test_t, _config(states),
                          select=method == "ours", validation=validation).path
 
 
@@ -167,7 +167,6 @@ def run(args) -> dict:
     if args.states is not None and args.states < 1:
         raise BenchArgumentError(f"--states {args.states}: must be 1 or more")
     data = Path(args.data)
-    config = _config(args.states)
     fixed_counts = _fixed_state_counts(args.states)
     cases, errors, pooled = [], {}, {}  # errors[(method, task)] -> list of dicts
     for task in TASKS:
@@ -176,10 +175,10 @@ def run(args) -> dict:
             pooled[task] = pooled_errors(distinct_demonstrations(four), args.states,
                                          args.pooled_draws)
         for s4, s2 in zip(four, two):
-            runs = [(m, config) for m in METHODS]
-            runs += [(f"ours_fixed{k}", dc.replace(config, n_states=k)) for k in fixed_counts]
-            for method, cfg in runs:
-                e = path_errors(_predict(method.split("_fixed")[0], s4, s2, cfg), s4.truth)
+            runs = [(m, args.states) for m in METHODS]
+            runs += [(f"ours_fixed{k}", k) for k in fixed_counts]
+            for method, states in runs:
+                e = path_errors(_predict(method.split("_fixed")[0], s4, s2, states), s4.truth)
                 tasks = [task] + (["sweep71"] if task == "sweep" and not s4.has_copy_of_test
                                   else [])
                 for t in tasks:

@@ -45,7 +45,7 @@ PAPER_THRESHOLD = 0.6  # the paper's normalised-KL threshold (its code used 0.8)
 @dc.dataclass
 class LfdConfig:
     n_states: int | None = None  # None: chosen per fit from state_grid (module docstring)
-    state_grid: tuple = (1, 2, 3, 4, 6, 8, 12)  # at most a scoring demonstration's points
+    state_grid: tuple = (1, 2, 3, 4, 6, 8, 12)  # at most half a fitted demonstration's points
     reg_scale: float | None = None  # covariance ridge relative to the data's variance
     # (TPGMM); None: chosen from reg_grid
     reg_grid: tuple = (0.0, 1e-3, 1e-2)
@@ -58,6 +58,8 @@ class LfdConfig:
     threshold: float | None = None  # normalised KL above which a demonstration is irrelevant;
     # None: chosen from threshold_grid (select_relevant alone reads None as PAPER_THRESHOLD)
     threshold_grid: tuple = (PAPER_THRESHOLD, math.inf)  # inf: none irrelevant by KL
+    frames: tuple | None = None  # indices of the frames the model uses; None: all of them
+    frame_sets: tuple | None = None  # candidate `frames`, chosen like the rest (None: frames)
     cv_holdouts: int = 6  # at most this many held-out groups score the capacities
     cv_points: int = 12  # capacities are scored on about this many points per demonstration
     max_members: int = 8  # at most this many capacities share the path (each an EM fit) ...
@@ -101,7 +103,9 @@ def _subsample(demo, fit_points: int):
     stride = max(1, len(demo.t) // max(1, fit_points))
     if stride <= 1:
         return demo
-    idx = np.unique(np.r_[np.arange(0, len(demo.t), stride), len(demo.t) - 1])
+    idx = np.arange(0, len(demo.t), stride)
+    if idx[-1] != len(demo.t) - 1:  # the last point always stays
+        idx = np.r_[idx, len(demo.t) - 1]
     return dc.replace(demo, t=demo.t[idx], x=demo.x[idx])
 
 
@@ -123,6 +127,8 @@ def fit_tpgmm(demos, config: LfdConfig, start_from: TPGMM | None = None,
     if not demos:
         raise ValueError("no demonstrations to fit")
     config = resolve(config, demos, select=False)  # a fit needs no threshold
+    if config.frames is not None:
+        demos = [restrict(d, config.frames) for d in demos]
     model = new_model(config, em)
     em = em and model.max_iter > 0
     if start_from is not None and em:  # it starts near an optimum: a third of the iterations
@@ -253,23 +259,34 @@ class LfdResult:
     selection: Selection | None  # of the heaviest capacity
     capacities: list = dc.field(default_factory=list)  # [(n_states, reg_scale, threshold,
     # weight)] whose paths were averaged, heaviest first
+    frames: list = dc.field(default_factory=list)  # the frame indices each of them used
+    # (None: all)
 
 
 # ---------------------------------------------------------------- capacity
 
 def _grids(config: LfdConfig, demos, select: bool):
     """The values searched for each capacity choice: the config's own where set, else its
-    grid (states at most a scoring demonstration's points; the threshold only matters with
-    selection, and inf, no pruning, comes first: the default a finite one must beat)."""
-    points = min(len(_subsample(d, config.cv_points).t) for d in demos)
+    grid (states: each spans at least two fitted points of every demonstration; the threshold
+    only matters with
+    selection, and inf, no pruning, comes first: the default a finite one must beat; frames:
+    frame_sets, else the config's frames)."""
+    points = min(len(_subsample(d, config.fit_points).t) for d in demos)
     states = [config.n_states] if config.n_states is not None else \
-        [k for k in config.state_grid if k <= points] or [1]
+        [k for k in config.state_grid if k <= max(1, points // 2)] or [1]
     regs = [config.reg_scale] if config.reg_scale is not None else list(config.reg_grid)
     if config.threshold is not None or not select:
         thresholds = [config.threshold]
     else:
         thresholds = [math.inf] + [th for th in config.threshold_grid if th != math.inf]
-    return states, regs, thresholds
+    frame_sets = [config.frames] if config.frame_sets is None else \
+        [tuple(f) for f in config.frame_sets]
+    return states, regs, thresholds, frame_sets
+
+
+def restrict(demo, frames):
+    """The demonstration with only the frames at these indices (None: all of them)."""
+    return demo if frames is None else dc.replace(demo, frames=[demo.frames[i] for i in frames])
 
 
 def capacities(demos, config: LfdConfig, select: bool = True,
@@ -277,53 +294,73 @@ def capacities(demos, config: LfdConfig, select: bool = True,
     """(config, weight) of the capacities whose paths make the result, chosen from the
     demonstrations (and validation demonstrations) alone, heaviest first.
 
-    1. Every (n_states, reg_scale) is scored on the held-out cases of lfd/selection.py (the
-       demonstrations thinned to about cv_points points) by its time-binned TPGMM (no
-       relevance step) and weighted by cv.capacity_weights; the heaviest, at most
-       max_members and member_points // (points fitted per member), make the path.
+    1. Every (frames, n_states, reg_scale) is scored on the held-out cases of
+       lfd/selection.py (the demonstrations thinned to about cv_points points) by its
+       time-binned TPGMM (no relevance step) and weighted by cv.capacity_weights; the
+       heaviest max_members are returned (generate_path fits the first member_count).
     2. With selection and an open threshold, each finite threshold of the grid is scored with
        the heaviest capacity's whole pipeline; it replaces inf (no pruning) only where it is
        better on the held-out cases by more than their standard error (pruning throws
        demonstrations away: it must earn that).
     """
-    states, regs, thresholds = _grids(config, demos, select)
-    pairs = [(k, r) for k in states for r in regs]
-    fixed = lambda k, r, th: dc.replace(config, n_states=k, reg_scale=r, threshold=th)  # noqa: E731
-    if len(pairs) == 1 and len(thresholds) == 1:
-        return [(fixed(*pairs[0], thresholds[0]), 1.0)]
+    states, regs, thresholds, frame_sets = _grids(config, demos, select)
+    combos = [(f, k, r) for f in frame_sets for k in states for r in regs]
+
+    def fixed(f, k, r, th):
+        return dc.replace(config, frames=f, frame_sets=None, n_states=k, reg_scale=r,
+                          threshold=th)
+
+    if len(combos) == 1 and len(thresholds) == 1:
+        return [(fixed(*combos[0], thresholds[0]), 1.0)]
     thinned = [_subsample(d, config.cv_points) for d in demos]
+    # Held-out cases on all the frames (copies are the same path in some frame), then seen
+    # through each frame set.
     cases = cv.holdout_cases(thinned, [_subsample(v, config.cv_points) for v in validation],
                              config.cv_holdouts)
     if not cases:
-        return [(fixed(*pairs[0], thresholds[0]), 1.0)]
-    cache = {}
-    errors = np.empty((len(states), len(regs), len(cases)))
-    for c, (train, held) in enumerate(cases):
-        z = _project(train, cache)
-        for i, k in enumerate(states):
-            paths = binned_paths(z, held.frames, held.t, k, config.reg, config.reg_init, regs)
-            errors[i, :, c] = np.linalg.norm(paths - held.x[None], axis=2).mean(axis=1)
-    errors = errors.reshape(len(pairs), len(cases))
-    fitted = sum(len(_subsample(d, config.fit_points).t) for d in demos)
-    members = cv.heaviest(cv.capacity_weights(errors),
-                          max(1, min(config.max_members, config.member_points // fitted)))
+        return [(fixed(*combos[0], thresholds[0]), 1.0)]
+    errors = np.empty((len(frame_sets), len(states), len(regs), len(cases)))
+    seen = {}  # frame set -> (cases through it, projection cache)
+    for f, frames in enumerate(frame_sets):
+        view = {}
+        through = [([view.setdefault(id(d), restrict(d, frames)) for d in train],
+                    view.setdefault(id(held), restrict(held, frames))) for train, held in cases]
+        seen[frames] = (through, {})
+        for c, (train, held) in enumerate(through):
+            z = _project(train, seen[frames][1])
+            paths = binned_paths(z, held.frames, held.t, states, config.reg, config.reg_init,
+                                 regs)
+            for i, p in enumerate(paths):
+                errors[f, i, :, c] = np.linalg.norm(p - held.x[None], axis=2).mean(axis=1)
+    errors = errors.reshape(len(combos), len(cases))
+    members = cv.heaviest(cv.capacity_weights(errors), config.max_members)
     threshold = thresholds[0]
     if len(thresholds) > 1:
-        best, base = pairs[members[0][0]], errors[members[0][0]]
+        frames, k, r = combos[members[0][0]]
+        base = errors[members[0][0]]
+        through, cache = seen[frames]
         for th in thresholds[1:]:
+            trial = fixed(None, k, r, th)  # on demonstrations already restricted
             pruned = np.array([cv.mean_error(
-                _generate(train, held.frames, held.t, fixed(*best, th), True, em=False,
-                          cache=cache).path,
-                held.x) for train, held in cases])
+                _generate(train, held.frames, held.t, trial, True, em=False, cache=cache).path,
+                held.x) for train, held in through])
             if cv.clearly_better(pruned, base):
                 threshold, base = th, pruned
-    return [(fixed(*pairs[m], threshold), w) for m, w in members]
+    return [(fixed(*combos[m], threshold), w) for m, w in members]
+
+
+def member_count(demos, config: LfdConfig) -> int:
+    """How many capacities share a path: at most max_members, and no more than fit
+    member_points (thinned) points in all, at least one (EM is most of a path's cost: with
+    many demonstrations, one path; test_members_fit_a_point_budget)."""
+    fitted = sum(len(_subsample(d, config.fit_points).t) for d in demos)
+    return max(1, min(config.max_members, config.member_points // max(1, fitted)))
 
 
 def resolve(config: LfdConfig, demos, select: bool = True) -> LfdConfig:
     """The config with the heaviest capacity chosen on these demonstrations."""
     if config.n_states is not None and config.reg_scale is not None and \
-            (config.threshold is not None or not select):
+            (config.threshold is not None or not select) and config.frame_sets is None:
         return config
     return capacities(demos, config, select)[0][0]
 
@@ -336,12 +373,19 @@ def generate_path(demos, new_frames, times, config: LfdConfig | None = None,
     from the demonstrations (and `validation` demonstrations, used only to score capacities);
     the result is their weighted mean. `select=False` is the classic TPGMM (all
     demonstrations). With a workspace, capacities whose path is not usable are left out
-    while some path is."""
+    while some path is, and when none of the member_count heaviest is usable the next ones
+    are tried in turn (test_an_unusable_capacity_gives_way_to_the_next)."""
     config = config or LfdConfig()
-    members = [(_generate(demos, new_frames, times, c, select), c, w)
-               for c, w in capacities(demos, config, select, validation)]
+    ranked = capacities(demos, config, select, validation)
+    count = member_count(demos, config)
+    members = [(_generate(demos, new_frames, times, c, select), c, w) for c, w in ranked[:count]]
     if config.workspace is not None:
         fine = [m for m in members if usable(m[0].path, new_frames, config)]
+        for c, w in ranked[count:]:  # bounded by max_members: the next capacities, one by one
+            if fine:
+                break
+            result = _generate(demos, new_frames, times, c, select)
+            fine = [(result, c, w)] if usable(result.path, new_frames, config) else []
         members = fine or members
     weights = np.array([w for _, _, w in members])
     weights /= weights.sum()
@@ -353,13 +397,18 @@ def generate_path(demos, new_frames, times, config: LfdConfig | None = None,
             + np.einsum("m,mta,mtb->tab", weights, spread, spread))
     return LfdResult(path, covs, members[0][0].selection,
                      [(c.n_states, c.reg_scale, c.threshold, float(w))
-                      for (_, c, _), w in zip(members, weights)])
+                      for (_, c, _), w in zip(members, weights)],
+                     [c.frames for _, c, _ in members])
 
 
 def _generate(demos, new_frames, times, config: LfdConfig, select: bool,
               em: bool = True, cache: dict | None = None) -> LfdResult:
     """One capacity's path (config fully fixed). em=False: time-binned fits, no workspace
     step (what cross-validation scores). cache: see _project."""
+    if config.frames is not None:  # the capacity's own frames, then no more restricting
+        demos = [restrict(d, config.frames) for d in demos]
+        new_frames = [new_frames[i] for i in config.frames]
+        config = dc.replace(config, frames=None)
     # Fit and score on the same thinned points.
     thinned = [_subsample(d, config.fit_points) for d in demos]
     model = fit_tpgmm(thinned, config, em=em, cache=cache)

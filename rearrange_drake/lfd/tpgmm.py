@@ -260,29 +260,44 @@ def label_moments(z: np.ndarray, labels: np.ndarray, k: int):
     return counts / n, means, 0.5 * (cov + np.transpose(cov, (0, 1, 3, 2)))
 
 
-def binned_paths(z: np.ndarray, frames, times, n_states: int, reg: float, reg_init: float,
-                 reg_scales) -> np.ndarray:
-    """Paths (R, T, d) of the time-binned TPGMMs (no EM) on data z (P, N, D), one per
-    reg_scale, reproduced for `frames` at `times`: TPGMM(n_states, reg, reg_init, max_iter=0,
-    reg_scale=r).fit_data(z) then .reproduce(frames, times), batched over r (what
-    cross-validation scores for every capacity; test_binned_paths_match_the_model)."""
+def binned_paths(z: np.ndarray, frames, times, states, reg: float, reg_init: float,
+                 reg_scales) -> list[np.ndarray]:
+    """For each state count k in `states`, the paths (R, T, d) of the time-binned TPGMMs (no
+    EM) on data z (P, N, D), one per reg_scale, reproduced for `frames` at `times`:
+    TPGMM(k, reg, reg_init, max_iter=0, reg_scale=r).fit_data(z) then .reproduce(frames,
+    times), batched (what cross-validation scores for every capacity;
+    test_binned_paths_match_the_model). The time order and the data's second moments are
+    shared by every k: time bins are runs of that order."""
     n_frames, n, dim = z.shape
-    k = min(n_states, n)
-    priors, means, cov = label_moments(z, time_bins(z[0, :, 0], k), k)
-    cov = cov + reg_init * np.eye(dim)
+    order = np.argsort(z[0, :, 0], kind="stable")  # as time_bins
+    zs = z[:, order]
+    outer = zs[:, :, :, None] * zs[:, :, None, :]
     ridges = ridge(z, reg, np.asarray(reg_scales, float))  # (R, P, D, D)
-    covs = cov[None] + ridges[:, :, None]  # (R, P, K, D, D)
-    priors = np.maximum(priors, 1e-12)
-    priors /= priors.sum()
     A = np.stack([f.A for f in frames])
     b = np.stack([f.b for f in frames])
-    world_means = np.einsum("pab,pkb->pka", A, means) + b[:, None, :]
-    world_covs = A[None, :, None] @ covs @ np.transpose(A, (0, 2, 1))[None, :, None]
-    precisions = np.linalg.inv(world_covs)
-    prod_covs = np.linalg.inv(precisions.sum(axis=1))  # (R, K, D, D)
-    prod_means = np.einsum("rkab,rkb->rka", prod_covs,
-                           np.einsum("rpkab,pkb->rka", precisions, world_means))
-    return _gmr_on_time(priors, prod_means, prod_covs, np.asarray(times, float))
+    t = np.asarray(times, float)
+    out = []
+    for k in states:
+        k = min(k, n)
+        starts = (np.arange(k) * n + k - 1) // k  # rank i is in bin (i k) // n
+        counts = np.diff(np.r_[starts, n]).astype(float)
+        means = np.add.reduceat(zs, starts, axis=1) / counts[None, :, None]  # (P, K, D)
+        scatter = (np.add.reduceat(outer, starts, axis=1)
+                   - counts[None, :, None, None] * means[..., :, None] * means[..., None, :])
+        cov = np.where(counts[None, :, None, None] > 1,
+                       scatter / np.maximum(counts - 1, 1)[None, :, None, None], 0.0)
+        cov = 0.5 * (cov + np.swapaxes(cov, -1, -2)) + reg_init * np.eye(dim)
+        covs = cov[None] + ridges[:, :, None]  # (R, P, K, D, D)
+        priors = np.maximum(counts / n, 1e-12)
+        priors /= priors.sum()
+        world_means = np.einsum("pab,pkb->pka", A, means) + b[:, None, :]
+        world_covs = A[None, :, None] @ covs @ np.transpose(A, (0, 2, 1))[None, :, None]
+        precisions = np.linalg.inv(world_covs)
+        prod_covs = np.linalg.inv(precisions.sum(axis=1))  # (R, K, D, D)
+        prod_means = np.einsum("rkab,rkb->rka", prod_covs,
+                               np.einsum("rpkab,pkb->rka", precisions, world_means))
+        out.append(_gmr_on_time(priors, prod_means, prod_covs, t))
+    return out
 
 
 def _gmr_on_time(priors, means, covs, t):
