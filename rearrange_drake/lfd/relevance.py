@@ -23,12 +23,12 @@ tries datasets in turn (e.g. the oriented long set, then the short one) until th
 the workspace.
 
 Capacity. The number of states, the covariance regularisation (`reg_scale`, relative to the
-data's variance) and the relevance threshold are not constants: unless fixed in LfdConfig,
-`generate_path` chooses them per call from the demonstrations alone, by grouped
-leave-one-out cross-validation of the whole pipeline (lfd/selection.py) over
-`state_grid` x `reg_grid` x `threshold_grid`, and returns the weighted mean path of the
-best-scored capacities. Scoring runs each candidate's pipeline on its time-binned TPGMMs (EM's
-starting point, no EM: a tenth of the cost); the members of the final path run EM.
+data's variance), the relevance threshold and, given `frame_sets`, the frames are not
+constants: unless fixed in LfdConfig, `generate_path` chooses them per call from the
+demonstrations alone by grouped leave-one-out cross-validation (lfd/selection.py,
+`capacities`), and returns the weighted mean path of the best-scored capacities. Scoring fits
+time-binned TPGMMs (EM's starting point, no EM: a fraction of the cost); the members of the
+final path run EM. `--states K` style use: a value set in LfdConfig is not searched.
 """
 
 import dataclasses as dc
