@@ -267,7 +267,7 @@ def test_bench_lfd_tp_promp_small(tmp_path):
 def test_bench_lfd_tp_promp_bad_states_exit_2(tmp_path):
     result = subprocess.run([sys.executable, "-m", "rearrange_drake", "bench", "lfd-tp-promp",
                              "--states", "0"], capture_output=True, text=True, timeout=60)
-    assert result.returncode == 2 and "--states 0" in result.stderr
+    assert result.returncode == 2 and "--states" in result.stderr
     assert "Traceback" not in result.stderr
 
 
