@@ -128,7 +128,8 @@ PACES = (1.0, 1.6, 2.5, 4.0)  # a move's durations scaled by these in turn until
 def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
     """The move's pose and jaw schedule, starting above the pick at time t0 (the arm gets
     there in joint space first: see execution.executor), or None if IK fails. Of the jaw plans
-    (at most MAX_ROLLOUTS), the first whose schedule differential IK follows (`tracks`), else
+    (at most MAX_ROLLOUTS, the one soonest done from q_seed first), the first whose schedule
+    differential IK follows (`tracks`), else
     the first: IK finds each pose afresh, differential IK only moves along the Jacobian and can
     run a joint into its limit on a branch IK found
     (test_motion: test_a_move_differential_ik_cannot_follow_gets_another_jaw_plan); each plan
@@ -138,6 +139,10 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
     g = move_geometry(move.label, move.pick, move.place, move.table_height)
     plans = list(itertools.islice(move_jaw_plans(move.label, move.pick, move.place, arm,
                                                  q_seed, g), MAX_ROLLOUTS))
+    # The soonest done first: getting there from q_seed (a jaw direction half a turn of the
+    # wrist away costs a second or two) plus the move itself at full pace.
+    plans.sort(key=lambda jaws: _reach_time(arm, q_seed, jaws.q_above)
+               + _schedule(move, g, jaws, 0.0, 1.0, arm).end)
     for pace in PACES:  # bounded: len(PACES) x MAX_ROLLOUTS rollouts
         for jaws in plans:
             schedule = _schedule(move, g, jaws, t0, pace, arm)
@@ -178,6 +183,14 @@ def _lag(arm, q, X_desired: RigidTransform) -> tuple[float, float]:
     X = arm.grasp_pose(q)
     return (float(np.linalg.norm(X.translation() - X_desired.translation())),
             float((X.rotation().inverse() @ X_desired.rotation()).ToAngleAxis().angle()))
+
+
+def _reach_time(arm, q_from, q_to) -> float:
+    """A lower bound on a transit's time from q_from to q_to (s): the slowest joint at
+    JOINT_SPEED_SHARE of its rated speed, as a minimum-jerk motion (the transit itself rises
+    and crosses high: longer)."""
+    step = np.abs(np.asarray(q_to, float) - np.asarray(q_from, float))
+    return MIN_JERK_PEAK * float(np.max(step / (JOINT_SPEED_SHARE * arm.rated_speeds)))
 
 
 def _joint_time(arm, jaws: JawPlan, segment: str) -> float:
