@@ -150,6 +150,7 @@ class Move:
     release: float | None = None  # jaw opening to let go at the place (m), narrowed beside
     # the neighbours standing there then; None: the class's default (motion.jaws)
     table_height: float | None = None  # m: the table top as observed; None: the nominal one
+    neighbours: tuple = ()  # ((label, (x, y, yaw)), ...): the others where they stand then
 
 
 @dc.dataclass(frozen=True)

@@ -113,14 +113,17 @@ def test_selection_prefers_candidates_whose_moves_an_arm_can_do():
 
 
 def test_selection_prefers_layouts_that_leave_the_gripper_room_to_set_down():
-    from rearrange_drake.planning.planner import palm_fits
+    from rearrange_drake.planning.planner import palm_blocked, palm_fits
     # A random table's goal: the fork set down 9 cm from a cup, across the jaws' closing axis:
     # the palm (12.5 cm along that axis) came down on the cup and dropped the fork 2 cm.
     cup, fork = (0.3009, 0.1763, 0.0125), (0.2114, 0.1241, 4.7096)
     tight = (("cup", cup, cup), ("fork", (-0.27, 0.22, 2.72), fork))
     roomy = (("cup", cup, cup), ("fork", (-0.27, 0.22, 2.72), (0.05, 0.12, 4.7096)))
     assert not palm_fits(tight) and palm_fits(roomy)
-    assert palm_fits((("fork", fork, fork), ("knife", fork, (0.2114, 0.16, 4.7096))))  # flat
+    knife = (0.2114, 0.16, 4.7096)
+    assert not palm_blocked("fork", fork, [("knife", knife)])  # flat: the palm passes over it
+    # ... but lying across the fork's grasp point, the fingers would come down on it.
+    assert not palm_fits((("fork", fork, fork), ("knife", fork, knife)))
     judged = [dc.replace(_judged(0, "exact", 0, 0.9), moves=tight),
               dc.replace(_judged(1, "exact", 0, 0.8), moves=roomy)]
     doable = lambda label, pick, place: True

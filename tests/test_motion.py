@@ -1,6 +1,7 @@
 """motion: arm models and IK, reach, jaw plans, transits, move schedules and the rollout of
 differential IK along them."""
 
+import dataclasses as dc
 import math
 
 import numpy as np
@@ -273,3 +274,21 @@ def test_the_jaws_let_go_narrower_beside_a_neighbour():
     assert width + MIN_RELEASE_MARGIN <= opening < width + RELEASE_MARGIN
     assert not any(obbs_overlap(f, knife, FINGER_CLEARANCE)
                    for f in finger_footprints("fork", fork, opening))
+
+
+def test_a_move_keeps_the_arms_links_off_its_neighbours(ur3):
+    """The UR3 stands at the table's edge, its forearm low over what lies near its base: a
+    cup under the forearm of the first jaw plans (its links come within 2 mm of the cup's
+    box) has the move take one of the plans whose links stay LINK_CLEARANCE off it."""
+    from rearrange_drake.motion.jaws import LINK_CLEARANCE
+    move = Move(0, "knife", "ur3", (0.1, -0.2, 1.2), (-0.15, -0.18, 1.57), False)
+    g = move_geometry(move.label, move.pick, move.place)
+    plans = list(move_jaw_plans(move.label, move.pick, move.place, ur3, ur3.home, g))
+    assert all(p.link_clearance == math.inf for p in plans)  # no neighbours given
+    cup = ("cup", (-0.097, -0.28, 0.0))
+    with_cup = list(move_jaw_plans(move.label, move.pick, move.place, ur3, ur3.home, g, [cup]))
+    clearances = [p.link_clearance for p in with_cup]
+    assert clearances[0] < 0.005 and max(clearances) > 2 * LINK_CLEARANCE
+    chosen = schedule_move(dc.replace(move, neighbours=(cup,)), ur3, 0.0, ur3.home)
+    (used,) = [p for p in with_cup if np.allclose(p.q_above, chosen.q_above)]
+    assert used.link_clearance >= LINK_CLEARANCE

@@ -10,7 +10,8 @@ from rearrange_drake.geometry import obb_corners, obbs_overlap
 from rearrange_drake.models import load_catalogue
 from rearrange_drake.motion.jaws import JAW_MARGIN, RELEASE_MARGIN
 from rearrange_drake.motion.reach import Reach
-from rearrange_drake.planning.planner import _footprint, make_plan, palm_clear, regrasp_yaw
+from rearrange_drake.planning.planner import (_footprint, gripper_blocked, make_plan, palm_clear,
+                                              pick_floor, regrasp_yaw)
 from rearrange_drake.scene import GoalScene, GoalSlot
 
 
@@ -150,3 +151,24 @@ def test_the_palm_coming_down_on_a_knife_must_clear_a_cup_not_a_fork():
     assert clear("k", knife, knife, {"k": knife, "f": fork})  # flat: the palm passes over it
     assert clear("k", knife, knife, {"k": knife, "c": (0.15, 0.15, 0.0)})  # farther off
 
+
+
+def test_fingers_that_would_land_on_a_neighbour_wait_for_it_or_have_it_moved_first(ur3):
+    """A fork pressed against a knife along its side: even as narrow as the jaws open, a
+    finger would come down on the knife. The knife, to be moved anyway, goes first; a knife
+    that is tidy where it lies is moved out of the way by a buffer move of its own and put
+    back, never pushed by a finger."""
+    fork = observed(0, "fork", (0.0, -0.15), 0.0)
+    knife = observed(1, "knife", (0.0, -0.126), 0.0)  # 2.4 cm: side against side
+    others = [("knife", (0.0, -0.126, 0.0))]
+    assert gripper_blocked("fork", (0.0, -0.15, 0.0), others, pick_floor("fork"))
+    slots = [GoalSlot("fork", (-0.15, -0.25), 0.0), GoalSlot("knife", (0.15, -0.25), 0.0)]
+    obs, goal = scene([fork, knife], slots, [0, 1])
+    plan = make_plan(obs, goal, Reach([ur3]))
+    assert [m.label for m in plan.moves] == ["knife", "fork"]
+    tidy_knife = [GoalSlot("fork", (-0.15, -0.25), 0.0), GoalSlot("knife", (0.0, -0.126), 0.0)]
+    obs, goal = scene([fork, knife], tidy_knife, [0, 1])
+    moves = make_plan(obs, goal, Reach([ur3])).moves
+    assert [(m.label, m.buffer) for m in moves] == [("knife", True), ("fork", False),
+                                                     ("knife", False)]
+    assert moves[-1].place == (0.0, -0.126, 0.0)

@@ -79,9 +79,11 @@ class ArmModel:
         return self._in_world(q, {b: p for b, p in self.samples_in_body.items()
                                   if bodies is None or b in bodies})
 
-    def dense_surface(self, q) -> np.ndarray:
-        """World points (n, 3) covering the links in surface_in_body, SURFACE_STEP apart."""
-        return self._in_world(q, self.surface_in_body)
+    def dense_surface(self, q, bodies=None) -> np.ndarray:
+        """World points (n, 3) covering the links in surface_in_body (or those of them named
+        in bodies), SURFACE_STEP apart."""
+        return self._in_world(q, {b: p for b, p in self.surface_in_body.items()
+                                  if bodies is None or b in bodies})
 
     def _in_world(self, q, points_in_body: dict) -> np.ndarray:
         """The points (body name -> (n, 3) in the body frame) in the world at q, stacked."""

@@ -35,6 +35,7 @@ FINGER_CLEARANCE = 0.003  # m: a finger coming down keeps this far from a neighb
 OPENING_STEP = 0.003  # m: openings tried from width + JAW_MARGIN down to width + RELEASE_MARGIN
 ARM_TABLE_CLEARANCE = 0.01  # m: the arm's links (not the gripper) stay this far above the top
 HELD_CLEARANCE = 0.01  # m: and this far from the box of the object they carry
+LINK_CLEARANCE = 0.01  # m: and, where a jaw plan can, this far from every neighbour's box
 MAX_BRANCHES = 3  # IK branches above the pick tried per jaw direction (the seed's first)
 MAX_JOINT_STEP = 1.0  # rad between checked poses at most CHECK_STEP apart: more is a branch change
 CHECK_STEP = 0.03  # m (and CHECK_TURN rad) between the poses checked along a move
@@ -51,6 +52,9 @@ class JawPlan:
     # (SEGMENTS):
     # what the schedule's timing must give the joints time for (motion.schedule).
     joint_travel: tuple = ()
+    # m: the closest the arm's links (not the gripper) come to a neighbour's box along the
+    # chain (inf: no neighbours given); motion.schedule prefers plans above LINK_CLEARANCE.
+    link_clearance: float = math.inf
 
 
 SEGMENTS = ("descend", "lift", "carry", "place", "retreat")
@@ -95,7 +99,7 @@ def plan_jaws(pick_yaw: float, place_yaw: float, arm, pick_xyz, place_xyz, path_
 
 
 def jaw_plans(pick_yaw: float, place_yaw: float, arm, pick_xyz, place_xyz, path_xy, q_seed,
-              approach: float, carry: float, held: HeldBox | None = None):
+              approach: float, carry: float, held: HeldBox | None = None, neighbours=()):
     """Jaw directions and turns the arm can follow from pick to place without a joint running
     into its limit, best first (a generator: later ones are solved only when asked for).
 
@@ -108,7 +112,8 @@ def jaw_plans(pick_yaw: float, place_yaw: float, arm, pick_xyz, place_xyz, path_
     MAX_BRANCHES IK solutions above the pick (the seed's branch first: a turn one elbow or
     wrist configuration cannot make, another often can); each option with no joint jump over
     MAX_JOINT_STEP is given (a wrist with +-120 degrees of roll cannot always turn the short
-    way). At most 2 x 2 x MAX_BRANCHES.
+    way). At most 2 x 2 x MAX_BRANCHES. neighbours ((label, (x, y, yaw)), ...: what stands on
+    the table meanwhile) set each plan's link_clearance.
     """
     short = math.remainder(place_yaw - pick_yaw, 2 * math.pi)
     turns = (short, short - math.copysign(2 * math.pi, short or 1.0))
@@ -138,7 +143,8 @@ def jaw_plans(pick_yaw: float, place_yaw: float, arm, pick_xyz, place_xyz, path_
                 carried = (held, flip, *span) if held is not None else None
                 chain = _follows(arm, poses, q_above, carried)
                 if chain is not None:
-                    yield JawPlan(a, turn, q_above, _travel(q_above, chain, parts))
+                    yield JawPlan(a, turn, q_above, _travel(q_above, chain, parts),
+                                  neighbour_clearance(arm, chain, neighbours))
 
 
 @dc.dataclass(frozen=True)
@@ -164,10 +170,10 @@ def move_geometry(label: str, pick, place, table_height: float | None = None) ->
                         lfd_path(pick_xy, place_xy), carry_height(pick_xy, place_xy))
 
 
-def move_jaw_plans(label: str, pick, place, arm, q_seed, g: MoveGeometry):
-    """jaw_plans for the move of geometry g."""
+def move_jaw_plans(label: str, pick, place, arm, q_seed, g: MoveGeometry, neighbours=()):
+    """jaw_plans for the move of geometry g (neighbours: see jaw_plans)."""
     return jaw_plans(pick[2], place[2], arm, [*g.pick_xy, g.z], [*g.place_xy, g.z], g.path,
-                     q_seed, APPROACH, g.carry, held_box(label))
+                     q_seed, APPROACH, g.carry, held_box(label), neighbours)
 
 
 def plan_move(label: str, pick, place, arm, q_seed) -> tuple[MoveGeometry, JawPlan | None]:
@@ -258,6 +264,33 @@ def _follows(arm, poses, q_start, carried=None) -> list | None:
         chain.append(q_next)
         q = q_next
     return chain
+
+
+def neighbour_clearance(arm, chain, neighbours) -> float:
+    """The closest (m) the arm's moving links (ArmModel.dense_surface of its table_bodies: not
+    its mount, nor the gripper, which the jaw openings and the palm checks keep off them)
+    come, at any joints of the chain, to the box of one of neighbours ((label, (x, y, yaw)),
+    standing on the nominal table); inf without neighbours."""
+    if not len(neighbours) or not len(chain):
+        return math.inf
+    catalogue = load_catalogue()
+    boxes = []
+    for label, pose in neighbours:
+        lo, hi = catalogue[label].bounds()
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        boxes.append((np.array([[c, s], [-s, c]]), np.array(pose[:2], float),
+                      np.array(lo[:2]), np.array(hi[:2]), hi[2]))
+    best = math.inf
+    for q in chain:
+        p = arm.dense_surface(q, arm.table_bodies)
+        for rotation, centre, lo, hi, top in boxes:  # the box in the neighbour's frame
+            local = (p[:, :2] - centre) @ rotation.T
+            out_xy = np.maximum(np.maximum(lo - local, local - hi), 0.0)
+            out_z = np.maximum(np.maximum(TABLE_HEIGHT - p[:, 2], p[:, 2] - TABLE_HEIGHT - top),
+                               0.0)
+            best = min(best, float(np.min(np.hypot(np.hypot(out_xy[:, 0], out_xy[:, 1]),
+                                                   out_z))))
+    return best
 
 
 def _travel(q_start, chain: list, parts: list) -> tuple:

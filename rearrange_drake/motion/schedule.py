@@ -11,8 +11,8 @@ from pydrake.trajectories import PiecewisePolynomial, PiecewisePose
 
 from rearrange_drake.models import load_catalogue
 from rearrange_drake.motion.arm_model import DIFF_IK_PERIOD, diff_ik_parameters, top_down_rotation
-from rearrange_drake.motion.jaws import (APPROACH, RELEASE_MARGIN, SEGMENTS, JawPlan,
-                                         MoveGeometry, arc_fraction, jaw_opening,
+from rearrange_drake.motion.jaws import (APPROACH, LINK_CLEARANCE, RELEASE_MARGIN, SEGMENTS,
+                                         JawPlan, MoveGeometry, arc_fraction, jaw_opening,
                                          move_geometry, move_jaw_plans)
 
 PLACE_CLEARANCE = 0.002  # released this much above where it was picked from the table
@@ -135,19 +135,27 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
     (test_motion: test_a_move_differential_ik_cannot_follow_gets_another_jaw_plan); each plan
     first at full speed, then slower (PACES: near its joint limits an arm cannot follow the
     full speed: test_motion: test_tiagos_differential_ik_follows_a_move_near_its_joint_limits);
-    none followed, the first plan at the slowest pace, marked untracked."""
+    none followed, the first plan at the slowest pace, marked untracked. Plans that keep the
+    arm's links LINK_CLEARANCE off the move's neighbours go before all others, whatever their
+    pace (test_motion: test_a_move_keeps_the_arms_links_off_its_neighbours)."""
     g = move_geometry(move.label, move.pick, move.place, move.table_height)
     plans = list(itertools.islice(move_jaw_plans(move.label, move.pick, move.place, arm,
-                                                 q_seed, g), MAX_ROLLOUTS))
-    # The soonest done first: getting there from q_seed (a jaw direction half a turn of the
-    # wrist away costs a second or two) plus the move itself at full pace.
-    plans.sort(key=lambda jaws: _reach_time(arm, q_seed, jaws.q_above)
-               + _schedule(move, g, jaws, 0.0, 1.0, arm).end)
-    for pace in PACES:  # bounded: len(PACES) x MAX_ROLLOUTS rollouts
-        for jaws in plans:
-            schedule = _schedule(move, g, jaws, t0, pace, arm)
-            if tracks(arm, schedule):
-                return schedule
+                                                 q_seed, g, move.neighbours), MAX_ROLLOUTS))
+    # Those that keep the arm's links off the neighbours first (else the one that comes
+    # least close), then the soonest done: getting there from q_seed (a jaw direction half a
+    # turn of the wrist away costs a second or two) plus the move itself at full pace.
+    plans.sort(key=lambda jaws: (jaws.link_clearance < LINK_CLEARANCE,
+                                 -min(jaws.link_clearance, LINK_CLEARANCE),
+                                 _reach_time(arm, q_seed, jaws.q_above)
+                                 + _schedule(move, g, jaws, 0.0, 1.0, arm).end))
+    clear = [jaws.link_clearance >= LINK_CLEARANCE for jaws in plans]
+    groups = ([j for j, c in zip(plans, clear) if c], [j for j, c in zip(plans, clear) if not c])
+    for group in groups:
+        for pace in PACES:  # bounded: len(PACES) x MAX_ROLLOUTS rollouts in all
+            for jaws in group:
+                schedule = _schedule(move, g, jaws, t0, pace, arm)
+                if tracks(arm, schedule):
+                    return schedule
     return dc.replace(_schedule(move, g, plans[0], t0, PACES[-1], arm), tracked=False) \
         if plans else None
 

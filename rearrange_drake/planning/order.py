@@ -158,14 +158,43 @@ class _Table:
         return False
 
     def commit_first_unblocked(self, todo: list) -> bool:
-        """The first object whose goal is free goes now (only the gripper's way down held it
-        back: a preference); whether there was one."""
+        """The first object whose goal is free goes now, only the gripper's way down having
+        held it back: first a neighbour in that way goes to its own goal if it is free, or
+        is moved to a buffer spot by a move of its own where one can be and that clears the
+        way (it comes back to its goal later);
+        else the move goes as it is (a preference, never a reason to give up). Whether one
+        went."""
         free = [n for n in todo if not self._blocked(n)]
         if not free:
             return False
-        self._commit(free[0], self.goals[free[0]], False)
-        todo.remove(free[0])
+        name = free[0]
+        at, goal = self.where[name], self.goals[name]
+        for other in self._in_the_way(name):
+            if other in free and self.grip_clear(name, at, goal,
+                                                 {**self.where, other: self.goals[other]}):
+                self._commit(other, self.goals[other], False)  # it had to move anyway
+                todo.remove(other)
+                return True
+            if other in self.buffered:
+                continue
+            spot = find_buffer(self.by_name[other], self.where, self.goals, self.sizes,
+                               self.table_half, self.reachable, self.carriable)
+            if spot is not None and self.grip_clear(name, at, goal, {**self.where, other: spot}):
+                self._commit(other, spot, True)
+                self.buffered.add(other)
+                if other not in todo:
+                    todo.append(other)  # back to where it belongs, later
+                return True
+        self._commit(name, self.goals[name], False)
+        todo.remove(name)
         return True
+
+    def _in_the_way(self, name: str) -> list[str]:
+        """The objects whose place alone keeps the gripper's way down to `name` unclear, at
+        its pick or its goal (bounded: one check per object)."""
+        at, goal = self.where[name], self.goals[name]
+        return [o for o, pose in self.where.items() if o != name and
+                not self.grip_clear(name, at, goal, {name: at, o: pose})]
 
     def blocked_reasons(self, todo: list) -> dict[str, str]:
         return {name: "its goal stays blocked by " + ", ".join(self._blocked(name))

@@ -12,7 +12,8 @@ import numpy as np
 
 from rearrange_drake.geometry import obb_corners, obbs_overlap, yaw_error
 from rearrange_drake.models import TABLE_SIZE, load_catalogue
-from rearrange_drake.motion.jaws import jaw_opening, palm_footprint, release_opening
+from rearrange_drake.motion.jaws import (RELEASE_MARGIN, finger_footprints, jaw_opening,
+                                         palm_footprint, release_opening)
 from rearrange_drake.motion.reach import Reach
 from rearrange_drake.planning.order import Item, interleave_arms, plan_order
 from rearrange_drake.scene import Move, Plan, Tolerance
@@ -125,25 +126,44 @@ PALM_MARGIN = 0.005  # m: a neighbour this much lower than the palm's underside 
 
 
 def palm_clear(labels: dict):
-    """grip_clear for plan_order: whether the gripper's palm, coming down on an object (item
-    name -> label in `labels`) at both ends of its move, keeps off the footprints of the
-    neighbours taller than its underside where they stand: a palm on a cup holds the fingers
-    above the knife beside it
-    (test_planner: test_the_palm_coming_down_on_a_knife_must_clear_a_cup_not_a_fork)."""
+    """grip_clear for plan_order: whether the gripper, coming down on an object (item name ->
+    label in `labels`) at both ends of its move, keeps off the neighbours where they stand
+    (gripper_blocked): its palm off those taller than its underside (a palm on a cup holds
+    the fingers above the knife beside it:
+    test_planner: test_the_palm_coming_down_on_a_knife_must_clear_a_cup_not_a_fork), its
+    fingers off every footprint, open as narrow as they go at the pick, closed on the object
+    at the set-down (test_planner: test_fingers_that_would_land_on_a_neighbour_wait_...)."""
     def clear(name, frm, to, where) -> bool:
         others = [(labels[other], at) for other, at in where.items() if other != name]
-        return not any(palm_blocked(labels[name], pose, others) for pose in (frm, to))
+        label = labels[name]
+        return not (gripper_blocked(label, frm, others, pick_floor(label)) or
+                    gripper_blocked(label, to, others, load_catalogue()[label].grasp.width))
     return clear
 
 
 def palm_fits(moves) -> bool:
-    """Whether a goal layout leaves the palm room at every place: moves (label, pick, place),
-    each place clear, as palm_clear sees it, of the others' places. A layout that puts a cup
-    beside where a fork is set down would have the palm land on the cup, whatever the order
-    (imagination prefers layouts that fit)."""
+    """Whether a goal layout leaves the gripper room at every place: moves (label, pick,
+    place), each place clear, as palm_clear sees it, of the others' places. A layout that
+    puts a cup beside where a fork is set down would have the palm land on the cup, whatever
+    the order (imagination prefers layouts that fit)."""
     places = [(label, place) for label, _, place in moves]
-    return not any(palm_blocked(label, place, places[:k] + places[k + 1:])
+    return not any(gripper_blocked(label, place, places[:k] + places[k + 1:],
+                                   load_catalogue()[label].grasp.width)
                    for k, (label, place) in enumerate(places))
+
+
+def pick_floor(label: str) -> float:
+    """The narrowest the jaws open to pick a `label` object (motion.jaws.jaw_opening's)."""
+    return load_catalogue()[label].grasp.width + RELEASE_MARGIN
+
+
+def gripper_blocked(label: str, pose, others, opening: float) -> bool:
+    """Whether the gripper, coming down on a `label` object at pose (x, y, yaw) with its jaws
+    `opening` apart, meets one of others ((label, pose) pairs): the palm's footprint overlaps
+    one taller than its underside (less PALM_MARGIN), or a finger's overlaps a footprint."""
+    return palm_blocked(label, pose, others) or any(
+        obbs_overlap(finger, _footprint(other, at), 0.0)
+        for finger in finger_footprints(label, pose, opening) for other, at in others)
 
 
 def palm_blocked(label: str, pose, others) -> bool:
@@ -178,8 +198,9 @@ def _with_arms(order_moves, labels, by_name, turned, reach) -> tuple[list, tuple
 
 def _with_openings(moves, observation) -> list:
     """Each move's jaw openings, narrowed beside the objects standing around its pick when it
-    starts and around its place when it lets go (where the moves before it, in order, have
-    put them)."""
+    starts and around its place when it lets go, and those objects (Move.neighbours: the arm
+    keeps its links off them where it can), where the moves before it, in order, have put
+    them."""
     where = {k: (o.xy[0], o.xy[1], o.yaw) for k, o in enumerate(observation.objects)}
     labels = [o.label for o in observation.objects]
     out = []
@@ -187,7 +208,9 @@ def _with_openings(moves, observation) -> list:
         others = [_footprint(labels[k], pose) for k, pose in where.items()
                   if k != move.object_index]
         out.append(dc.replace(move, opening=jaw_opening(move.label, move.pick, others),
-                              release=release_opening(move.label, move.place, others)))
+                              release=release_opening(move.label, move.place, others),
+                              neighbours=tuple((labels[k], tuple(pose)) for k, pose in
+                                               where.items() if k != move.object_index)))
         where[move.object_index] = move.place
     return out
 
