@@ -151,6 +151,9 @@ class ExecutionSpec:
 @dc.dataclass
 class SimulationSpec:
     time_step: float = 0.004  # s: the plant's step (SAP; test_grasp pins grasps at it)
+    # MultibodyPlantConfig.contact_model: hydroelastic_with_fallback (the gripper's pads are
+    # compliant hydroelastic, everything else rigid: point contact there), point, hydroelastic
+    contact_model: str = "hydroelastic_with_fallback"
     # A run lasts until the loop is done (every reachable object within tolerance, nothing more
     # to move, or max_rounds spent) and at most this many simulated seconds (ending
     # `time_limit`); 0: automatic, max_duration_for(count of objects).
@@ -382,6 +385,10 @@ def validate(scenario: Scenario) -> None:
             raise ScenarioError(f"{src}: {key}: must be positive, got {value}")
     if scenario.camera.width < 16 or scenario.camera.height < 16:
         raise ScenarioError(f"{src}: camera: width and height must be at least 16 pixels")
+    if scenario.simulation.contact_model not in CONTACT_MODELS:
+        raise ScenarioError(f"{src}: simulation.contact_model: unknown contact model "
+                            f"{scenario.simulation.contact_model!r} (known: "
+                            f"{', '.join(CONTACT_MODELS)})")
     _validate_camera_noise(scenario)
     _validate_world(scenario)
     _validate_perception(scenario)
@@ -433,6 +440,7 @@ def _validate_camera_noise(scenario: Scenario) -> None:
         raise ScenarioError(f"{src}: camera.noise.dead_pixel_share: must be below 1")
 
 
+CONTACT_MODELS = ("hydroelastic_with_fallback", "point", "hydroelastic")
 WORLD_LIMITS = {"mass_scale": 0.5, "com_offset": 0.02, "size_scale": 0.2, "table_height": 0.05}
 
 

@@ -215,7 +215,7 @@ def make_station(scenario: Scenario, meshcat: Meshcat | None = None) -> Station:
     builder = DiagramBuilder()
     plant_config = MultibodyPlantConfig(time_step=scenario.simulation.time_step,
                                         discrete_contact_approximation="sap",
-                                        contact_model="hydroelastic_with_fallback")
+                                        contact_model=scenario.simulation.contact_model)
     plant, scene_graph = AddMultibodyPlant(plant_config, builder)
     plant.set_name("plant")
     arms, objects, labels, truth = add_world(plant, scenario)

@@ -97,6 +97,17 @@ def test_overrides(write_scenario):
         load_scenario(path, ["simulation.max_duration"])
 
 
+def test_contact_model_is_checked(write_scenario):
+    """simulation.contact_model goes to MultibodyPlantConfig; an unknown name is an error
+    naming the key, never Drake's own exception at build time."""
+    path = write_scenario(BASE + "objects:\n  - {label: fork, xy: [0, 0]}\n")
+    assert load_scenario(path).simulation.contact_model == "hydroelastic_with_fallback"
+    assert load_scenario(path, ["simulation.contact_model=point"]).simulation.contact_model \
+        == "point"
+    with pytest.raises(ScenarioError, match="simulation.contact_model: unknown contact model"):
+        load_scenario(path, ["simulation.contact_model=rubber"])
+
+
 def test_random_placement_is_seeded_non_overlapping_and_reachable(write_scenario):
     path = write_scenario(BASE + "seed: 7\nrandom_objects: {count: 6}\n")
     a, b = load_scenario(path), load_scenario(path)
