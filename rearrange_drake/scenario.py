@@ -54,6 +54,9 @@ class RandomObjects:
     # The share of them placed against an already placed neighbour, footprints just
     # touching (TOUCH_GAP apart, never overlapping), as bench perception's tables do; 0: none.
     touching: float = 0.0
+    # count is the most to place: placing stops, without an error, at the first object that
+    # finds no room within reach (a setup whose reach is full holds fewer); false: an error.
+    up_to: bool = False
 
 
 @dc.dataclass
@@ -604,6 +607,8 @@ def _place_random_objects(scenario: Scenario, counts: dict[str, int]) -> None:
                 continue
             break
         else:
+            if spec.up_to:
+                break
             what = f" ({len(touch)} against a neighbour)" if touch else ""
             raise ScenarioError(f"{src}: random_objects.count: could only place {n} of "
                                 f"{spec.count} objects{what} without overlap within reach")

@@ -61,7 +61,8 @@ def test_default_random_tables_are_those_of_earlier_versions():
     assert [object_count(s) for s in range(8)] == [3 + s % 4 for s in range(8)]
     assert [object_count(s, (2, 3)) for s in range(4)] == [2, 3, 2, 3]
     table = random_table("ur3", 1, 0.0, (5, 5), min_gap=0.01, touching=0.4)
-    assert table["random_objects"] == {"count": 5, "min_gap": 0.01, "touching": 0.4}
+    assert table["random_objects"] == {"count": 5, "min_gap": 0.01, "touching": 0.4,
+                                       "up_to": True}
 
 
 def test_runs_are_keyed_by_case_setup_seed_and_grid(tmp_path):

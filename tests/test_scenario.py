@@ -165,3 +165,19 @@ def test_touching_objects_are_placed_against_a_neighbour(write_scenario):
     with pytest.raises(ScenarioError, match=r"random_objects.count: could only place \d+ of 40 "
                                             r"objects \(39 against a neighbour\)"):
         load_scenario(path, ["random_objects.touching=1", "random_objects.count=40"])
+
+
+def test_up_to_places_as_many_as_the_reach_holds(write_scenario):
+    """random_objects.up_to: count is a bound; a crowded reach holds fewer and the table is
+    placed without an error, the objects placed before the full reach as without the key."""
+    path = write_scenario(BASE + "seed: 7\nrandom_objects: {count: 40, touching: 0.3}\n")
+    with pytest.raises(ScenarioError, match="could only place"):
+        load_scenario(path)
+    full = load_scenario(path, ["random_objects.up_to=true"]).objects
+    assert 6 <= len(full) < 40
+    corners = [object_corners(o) for o in full]
+    assert not any(obbs_overlap(corners[k], corners[j]) for k in range(len(full))
+                   for j in range(k))
+    few = load_scenario(path, ["random_objects.count=6", "random_objects.up_to=true"]).objects
+    assert [o.xy for o in few] == [o.xy for o in load_scenario(
+        path, ["random_objects.count=6"]).objects]

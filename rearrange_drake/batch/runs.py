@@ -150,10 +150,14 @@ def object_count(seed: int, objects=DEFAULT_OBJECTS) -> int:
 
 def random_table(setup: str, seed: int, duration: float, objects=DEFAULT_OBJECTS,
                  min_gap: float | None = None, touching: float | None = None) -> dict:
-    """A random table's scenario (raw YAML data): object_count(seed, objects) objects,
-    seeded; at most `duration` simulated seconds (0: the automatic cap); min_gap and touching
+    """A random table's scenario (raw YAML data): object_count(seed, objects) objects, or as
+    many as the setup's reach holds, seeded; at most `duration` simulated seconds (0: the automatic cap); min_gap and touching
     as random_objects' keys (None: the scenario's defaults, 0.02 m and 0)."""
     spread = {"count": object_count(seed, objects)}
+    if objects != DEFAULT_OBJECTS:
+        # a setup whose reach is full holds fewer objects than asked (bench e2e --objects 8-15
+        # on one UR3); the default tables stay key for key those of earlier versions.
+        spread["up_to"] = True
     if min_gap is not None:
         spread["min_gap"] = min_gap
     if touching is not None:

@@ -63,9 +63,12 @@ def add_arguments(parser) -> None:
                         help="random tables' clearance between footprints, m")
     parser.add_argument("--touching", type=share, default=0.0, metavar="SHARE",
                         help="share of a random table's objects placed against a neighbour")
-    parser.add_argument("--duration", type=nonnegative_float, default=200.0,
+    # The automatic cap grows with the table (30 s + 30 s an object): 15 objects need more
+    # than the 200 s every run had before.
+    parser.add_argument("--duration", type=nonnegative_float, default=0.0,
                         help="simulated seconds each run may take at most "
-                             "(simulation.max_duration; 0: each run's automatic cap)")
+                             "(simulation.max_duration; 0, the default: each run's automatic "
+                             "cap, 30 s + 30 s per object)")
     parser.add_argument("--jobs", type=positive_int, default=1,
                         help="runs in parallel (processes or Ray workers)")
     parser.add_argument("--engine", choices=("local", "ray"), default="local",
