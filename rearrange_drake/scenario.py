@@ -203,13 +203,9 @@ class Scenario:
 
 # ---------------------------------------------------------------- loading
 
-def load_scenario(path, overrides: typing.Sequence[str] = ()) -> Scenario:
-    """Reads, overrides (`key.sub[0]=value`), type-checks and validates a scenario file.
-
-    Random objects are resolved into explicit ones, so the returned scenario lists every
-    object the world will hold.
-    """
-    path = Path(path)
+def read_yaml(path: Path):
+    """A YAML file's data ({} for an empty file); ScenarioError naming the file (and the line)
+    where it cannot be read or parsed."""
     try:
         raw = yaml.safe_load(path.read_text())
     except OSError as e:
@@ -218,8 +214,17 @@ def load_scenario(path, overrides: typing.Sequence[str] = ()) -> Scenario:
         mark = getattr(e, "problem_mark", None)
         where = f" (line {mark.line + 1})" if mark else ""
         raise ScenarioError(f"{path}: not valid YAML{where}") from None
-    if raw is None:
-        raw = {}
+    return raw if raw is not None else {}
+
+
+def load_scenario(path, overrides: typing.Sequence[str] = ()) -> Scenario:
+    """Reads, overrides (`key.sub[0]=value`), type-checks and validates a scenario file.
+
+    Random objects are resolved into explicit ones, so the returned scenario lists every
+    object the world will hold.
+    """
+    path = Path(path)
+    raw = read_yaml(path)
     if not isinstance(raw, dict):
         raise ScenarioError(f"{path}: the top level must be a mapping of keys")
     return scenario_from_dict(apply_overrides(raw, overrides, str(path)), source=str(path))

@@ -189,17 +189,8 @@ def scenario_files(patterns) -> list[Path]:
 
 def file_raw(path: Path) -> dict:
     """A scenario file's raw data (ScenarioError naming the file where it is not a mapping)."""
-    import yaml
-    from rearrange_drake.scenario import ScenarioError
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except OSError as e:
-        raise ScenarioError(f"{path}: cannot read: {e.strerror}") from None
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        raise ScenarioError(f"{path}: not valid YAML"
-                            + (f" (line {mark.line + 1})" if mark else "")) from None
-    raw = raw if raw is not None else {}
+    from rearrange_drake.scenario import ScenarioError, read_yaml
+    raw = read_yaml(path)
     if not isinstance(raw, dict):
         raise ScenarioError(f"{path}: the top level must be a mapping of keys")
     return raw

@@ -212,13 +212,7 @@ def jaw_opening(label: str, pose, others=()) -> float:
     the openings tried."""
     width = load_catalogue()[label].grasp.width
     widest = min(GRIPPER.stroke, width + JAW_MARGIN)
-    narrowest = min(widest, width + RELEASE_MARGIN)
-    steps = max(0, math.floor((widest - narrowest) / OPENING_STEP + 1e-9))
-    for opening in [widest - k * OPENING_STEP for k in range(steps + 1)]:
-        fingers = finger_footprints(label, pose, opening)
-        if not any(obbs_overlap(f, c, FINGER_CLEARANCE) for f in fingers for c in others):
-            return opening
-    return narrowest
+    return _widest_clear_opening(label, pose, others, widest, min(widest, width + RELEASE_MARGIN))
 
 
 def release_opening(label: str, pose, others=()) -> float:
@@ -227,7 +221,13 @@ def release_opening(label: str, pose, others=()) -> float:
     finger would come within FINGER_CLEARANCE of a neighbour (others: footprint corners), as
     at the pick (test_motion: test_the_jaws_let_go_narrower_beside_a_neighbour)."""
     width = load_catalogue()[label].grasp.width
-    widest, narrowest = width + RELEASE_MARGIN, width + MIN_RELEASE_MARGIN
+    return _widest_clear_opening(label, pose, others, width + RELEASE_MARGIN,
+                                 width + MIN_RELEASE_MARGIN)
+
+
+def _widest_clear_opening(label: str, pose, others, widest: float, narrowest: float) -> float:
+    """The widest opening from widest down to narrowest, OPENING_STEP apart, whose fingers keep
+    FINGER_CLEARANCE from every footprint of others; narrowest where none does."""
     steps = max(0, math.floor((widest - narrowest) / OPENING_STEP + 1e-9))
     for opening in [widest - k * OPENING_STEP for k in range(steps + 1)]:
         fingers = finger_footprints(label, pose, opening)
