@@ -144,6 +144,12 @@ def test_summary_has_every_e2e_metric_and_issue_19s_targets():
             "runs_lost"} <= set(TARGETS)
     assert [g["grid"] for g in res["batch"]["grid"]] == [{"x": "1"}, {"x": "2"}]
     assert res["cases"][0]["position_error_cm_max"] == 0.2
+    # Issue 17's clutter targets: contacts per 10 objects, pushes, untidied objects' reasons.
+    assert m["collisions_per_10_objects"] == 0 and t["collision_push_mm_max"]["met"]
+    messy = {**record, "collisions": 1, "collision_push_mm": 2.5, "untidied_without_reason": 1}
+    t = result("batch", [record, messy], {}, {})["targets"]
+    assert t["collisions_per_10_objects"] == {"op": "<=", "value": 1.0, "met": False}  # 2.5
+    assert not t["collision_push_mm_max"]["met"] and not t["untidied_without_reason_total"]["met"]
 
 
 # ---------------------------------------------------------------- runs on an engine

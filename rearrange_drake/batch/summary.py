@@ -11,6 +11,10 @@ TARGETS = {
     "position_error_cm_mean": ("<=", 0.3), "position_error_cm_max": ("<=", 0.5),
     "yaw_error_rad_mean": ("<=", 0.01), "yaw_error_rad_max": ("<=", 0.02),
     "bystander_disturbance_mm_max": ("<=", 5.0),
+    # Issue 17: unplanned arm contacts at most 1 per 10 objects, none pushing over 2 mm;
+    # every object left untidied reported with its reason.
+    "collisions_per_10_objects": ("<=", 1.0), "collision_push_mm_max": ("<=", 2.0),
+    "untidied_without_reason_total": ("<=", 0),
     "wall_s_4_objects_median": ("<=", 90.0),
     # Issue 19: faster runs, and a batch that scales and loses nothing.
     "realtime_factor_median": (">=", 2.0),
@@ -41,6 +45,10 @@ def summarize(cases: list[dict]) -> dict:
         "grasp_retries_total": sum(c["grasp_retries"] for c in cases),
         "collisions_total": sum(c.get("collisions", 0) for c in cases),
         "collision_push_mm_max": max((c["collision_push_mm"] for c in cases), default=math.nan),
+        "collisions_per_10_objects": (10 * sum(c.get("collisions", 0) for c in cases) / n
+                                      if n else math.nan),
+        "untidied_without_reason_total": sum(c.get("untidied_without_reason", 0)
+                                             for c in cases),
         "objects_without_goal": sum(c["no_goal"] for c in cases),
         "unmovable_total": sum(c["unmovable"] for c in cases),
         "runs_with_buffer_moves": sum(c["buffer_moves"] > 0 for c in cases),

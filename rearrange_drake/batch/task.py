@@ -35,6 +35,9 @@ def figures(report, wall_s: float, case: str, setup: str) -> dict:
                               if o["position_error_m"] is not None],
         "yaw_error_rad": [o["yaw_error_rad"] for o in objects if o["yaw_error_rad"] is not None],
         "no_goal": sum(o["goal"] is None for o in objects),
+        # issue 17: every object left untidied says why (report.json's reason)
+        "untidied_without_reason": sum(o["status"] != "within_tolerance" and not o["reason"]
+                                       for o in objects),
         "unmovable": len(ex["unmovable"]), "moves": len(moves),
         "buffer_moves": sum(m["buffer"] for m in moves),
         "rounds": ex["rounds"], "grasp_retries": ex["grasp_retries"],
