@@ -48,14 +48,20 @@ class Template:
     length: float  # footprint extent along x and y of the object frame (m)
     width: float
     max_height: float
+    # heights with a border of zeros: a point outside the grid reads the border (clipped
+    # indices), one gather and no masks (height_at is perception's hottest call)
+    padded: np.ndarray = dc.field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "padded", np.pad(self.heights, 1))
 
     def height_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Template height at object-frame points (0 outside the grid), any array shape."""
         ny, nx = self.heights.shape
-        i = np.floor((y - self.origin[1]) * (1 / RESOLUTION) + 0.5).astype(np.intp)
-        j = np.floor((x - self.origin[0]) * (1 / RESOLUTION) + 0.5).astype(np.intp)
-        ok = (i >= 0) & (i < ny) & (j >= 0) & (j < nx)
-        return np.where(ok, self.heights[np.where(ok, i, 0), np.where(ok, j, 0)], 0.0)
+        i = np.floor((y - self.origin[1]) * (1 / RESOLUTION) + 1.5)
+        j = np.floor((x - self.origin[0]) * (1 / RESOLUTION) + 1.5)
+        return self.padded[np.clip(i, 0, ny + 1).astype(np.intp),
+                           np.clip(j, 0, nx + 1).astype(np.intp)]
 
 
 def principal_axis(xy: np.ndarray) -> float:
