@@ -207,7 +207,8 @@ def test_robot_time_per_object_counts_each_object_once():
             {"object": "cup_0", "class": "cup", "buffer": False, "t_start_s": 3.0,
              "t_end_s": 10.0}], "unmovable": [], "rounds": 1, "grasp_retries": 0,
             "arms_together_s": 5.0}
-        objects = [{"position_error_m": 0.001, "yaw_error_rad": 0.0, "goal": {}}] * 3
+        objects = [{"position_error_m": 0.001, "yaw_error_rad": 0.0, "goal": {},
+                    "status": "within_tolerance", "reason": None}] * 3
         totals = {"within_tolerance": 3, "bystander_disturbance_m_max": None, "collisions": 0,
                   "collision_push_m_max": None}
         ending, exit_status, sim_time_s, realtime_factor = "done", 0, 30.0, 0.5
