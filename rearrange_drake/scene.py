@@ -111,7 +111,8 @@ class GoalSlot:
 class CandidateRecord:
     """One imagined scene, as selection judged it."""
     index: int
-    category: str  # exact | approx | invalid
+    category: str  # exact | approx | invalid; as_found: the table as it was, but for a few
+    # objects re-slotted into its pattern (imagination.effort: least effort)
     extra: int  # objects beyond the observed ones (approx)
     seen: tuple[str, ...]  # classes perception found in it
     tidiness: float

@@ -241,12 +241,19 @@ def test_bench_imagination_small(tmp_path):
     import sys
     path = tmp_path / "i.json"
     result = subprocess.run([sys.executable, "-m", "rearrange_drake", "bench", "imagination",
-                             "--tables", "2", "--candidates", "4", "--json", str(path)],
+                             "--tables", "2", "--candidates", "4", "--dense-tables", "1",
+                             "--tidy-tables", "1", "--json", str(path)],
                             capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
     m = json.loads(path.read_text())["metrics"]
     assert m["exact_share"] + m["approx_share"] + m["invalid_share"] == pytest.approx(1.0)
     for key in ("valid_goal_share", "tidiness_initial_mean", "tidiness_chosen_mean",
                 "seconds_per_10_candidates_median", "goal_error_mm_median",
-                "goal_error_deg_median"):
+                "goal_error_deg_median", "valid_goal_share_dense",
+                "moves_per_object_tidy_tables", "extra_moves_one_displaced_mean"):
         assert key in m
+    targets = json.loads(path.read_text())["targets"]
+    # Issue 17's targets, and the valid_goal_share one a regression once slipped past
+    assert targets["valid_goal_share"]["value"] == 0.99
+    assert targets["moves_per_object_tidy_tables"]["value"] == 0.05
+    assert targets["extra_moves_one_displaced_mean"]["value"] == 0.5

@@ -18,11 +18,12 @@ import numpy as np
 from rearrange_drake.geometry import yaw_error
 from rearrange_drake.imagination.candidate import Candidate
 from rearrange_drake.imagination.diffusion import DiffusionImaginer
+from rearrange_drake.imagination.effort import repairs, utility
 from rearrange_drake.imagination.inpaint import load_backgrounds, remove_objects
-from rearrange_drake.imagination.layouts import propose_layout
+from rearrange_drake.imagination.layouts import Slot, dense_layout, propose_layout
 from rearrange_drake.imagination.matching import assign
 from rearrange_drake.imagination.prompts import load_database, make_prompts
-from rearrange_drake.imagination.tidiness import tidiness
+from rearrange_drake.imagination.tidiness import tidiness, tidiness_terms
 from rearrange_drake.scene import (CandidateRecord, CameraModel, GoalScene, GoalSlot,
                                    SceneObservation)
 
@@ -38,7 +39,9 @@ class ProceduralImaginer:
         self.spec = spec
         self._make_renderer = make_renderer
         self._renderers: dict = {}  # a cache: the latest table's renderer
-        self.last_candidates: list[Candidate] = []  # the latest imagine() call's, for reports
+        self.last_candidates: list[Candidate] = []  # the latest table's, for reports
+        # (label, where it stands) of each object the latest imagine_dense found no room for
+        self.last_failures: list = []
 
     def _renderer(self, counts: Counter):
         # One spare of every class, for scenes drawn with an extra object.
@@ -49,23 +52,54 @@ class ProceduralImaginer:
 
     def imagine(self, labels, prompts, rng, accept=None, anchors=None,
                 group_anchors=None) -> list[Candidate]:
-        counts = Counter(labels)
-        renderer = self._renderer(counts)
+        renderer = self._renderer(Counter(labels))
         out = []
         for k in range(self.spec.candidates):
-            drawn = list(labels)
-            roll = rng.random()
-            if roll < self.spec.extra_object_rate:
-                drawn.append(drawn[rng.integers(len(drawn))])
-            elif roll < self.spec.extra_object_rate + self.spec.missing_object_rate and \
-                    len(drawn) > 1:
-                drawn.pop(int(rng.integers(len(drawn))))
+            drawn, _ = self._drawn(labels, [None] * len(labels), rng)
             layout = propose_layout(drawn, rng, accept=accept, anchors=anchors,
                                     group_anchors=group_anchors) or []
             rgb, depth, _ = renderer.render(layout)
             out.append(Candidate(rgb, depth, prompts[k % len(prompts)], layout))
         self.last_candidates = out
         return out
+
+    def imagine_dense(self, labels, origins, reach, prompts, rng) -> list[Candidate]:
+        """Candidates laid out as imagination.layouts.dense_layout does (blocks per category
+        within reach of the objects they are for), for tables imagine() found no doable
+        layout for; drawn with extra and missing objects at the same rates. origins: where
+        each object stands (None: no arm reaches it there); they add to last_candidates."""
+        renderer = self._renderer(Counter(labels))
+        out, self.last_failures = [], []
+        for k in range(self.spec.candidates):
+            drawn, where = self._drawn(labels, origins, rng)
+            failures: list = []
+            layout = dense_layout(drawn, where, rng, reach=reach, failures=failures) or []
+            self.last_failures += [f for f in failures if f not in self.last_failures]
+            rgb, depth, _ = renderer.render(layout)
+            out.append(Candidate(rgb, depth, prompts[k % len(prompts)], layout))
+        self.last_candidates = self.last_candidates + out
+        return out
+
+    def render(self, slots) -> np.ndarray:
+        """The RGB image of a layout (GoalSlots or Slots) on the table."""
+        layout = [Slot(s.label, tuple(s.xy), s.yaw) for s in slots]
+        return self._renderer(Counter(s.label for s in layout)).render(layout)[0]
+
+    def _drawn(self, labels, origins, rng) -> tuple[list, list]:
+        """The objects one candidate is drawn with: all of them, or (at the spec's rates)
+        one more of a class seen (standing nowhere) or one fewer, as a generative model
+        sometimes draws them (paper Table 1's categories)."""
+        drawn, where = list(labels), list(origins)
+        roll = rng.random()
+        if roll < self.spec.extra_object_rate:
+            drawn.append(drawn[rng.integers(len(drawn))])
+            where.append(None)
+        elif roll < self.spec.extra_object_rate + self.spec.missing_object_rate and \
+                len(drawn) > 1:
+            k = int(rng.integers(len(drawn)))
+            drawn.pop(k)
+            where.pop(k)
+        return drawn, where
 
 
 def make_imaginer(spec, camera_spec, make_renderer):
@@ -115,7 +149,7 @@ def judge(index: int, candidate: Candidate, observed, camera: CameraModel, read,
         # Which of the candidate's objects are goals: the assignment that moves the observed
         # objects least; the rest are extras to paint out.
         slots = [(o.label, o.xy, o.yaw) for o in obs.objects]
-        chosen = assign([(o.label, o.xy, o.yaw) for o in observed], slots)
+        chosen = assign([(o.label, o.xy, o.yaw) for o in observed], slots, _carriable(reach))
         keep = sorted(j for j in chosen if j >= 0)
     goal_items = [(obs.objects[j].label, obs.objects[j].xy, obs.objects[j].yaw) for j in keep]
     # Doable: one arm reaches both where each object stands and where it would go (an object
@@ -132,7 +166,8 @@ def judge(index: int, candidate: Candidate, observed, camera: CameraModel, read,
 
 def select(judged: list[Judged], doable=None, fits=None) -> Judged | None:
     """Exact first, then approx by fewest extras (a bounded loop over 1..max_extra); among a
-    tier, reachable candidates before unreachable ones, then the tidiest; unreachable ones
+    tier, reachable candidates before unreachable ones, then the best by utility (tidiness
+    less the effort of reaching it, imagination.effort); unreachable ones
     only when no candidate is reachable.
 
     doable(label, pick, place) -> bool, when given, is the exact (and slower) test that an arm
@@ -179,11 +214,22 @@ def _preferred(judged: list[Judged]) -> Judged | None:
     for tier in tiers:
         reachable = [j for j in tier if j.record.reachable]
         if reachable:
-            return max(reachable, key=lambda j: j.record.tidiness)
+            return max(reachable, key=_utility)
     for tier in tiers:
         if tier:
-            return max(tier, key=lambda j: j.record.tidiness)
+            return max(tier, key=_utility)
     return None
+
+
+def _utility(j: Judged) -> float:
+    """A candidate's tidiness less the effort of reaching it (imagination.effort)."""
+    return utility(j.record.tidiness, j.moves, len(j.moves))
+
+
+def _carriable(reach):
+    """assign's carriable: one arm reaches both ends, or none reaches where the object
+    stands (no goal helps it, so none is preferred)."""
+    return lambda pick, place: not reach(pick, pick) or reach(pick, place)
 
 
 def imagine_goal(observation: SceneObservation, imaginer, read, spec, rng,
@@ -212,15 +258,41 @@ def imagine_goal(observation: SceneObservation, imaginer, read, spec, rng,
                                   group_anchors=group_anchors)
     judged = [judge(k, c, observation.objects, observation.camera, read, reach,
                     spec.max_extra) for k, c in enumerate(candidates)]
+    dense = getattr(imaginer, "imagine_dense", None)
+    if dense is not None and not any(j.record.reachable and j.record.category != "invalid"
+                                     for j in judged):
+        # No doable layout among the usual ones (a crowded table, or one split between
+        # arms): blocks per category within reach (test_layouts).
+        origins = [o.xy if reach(o.xy, o.xy) else None for o in observation.objects]
+        more = dense(labels, origins, reach, prompts, rng)
+        candidates = list(candidates) + more
+        judged += [judge(len(judged) + k, c, observation.objects, observation.camera, read,
+                         reach, spec.max_extra) for k, c in enumerate(more)]
     records = tuple(j.record for j in judged)
     best = select(judged, doable, fits)
     if best is None:
         if all(c.intended == [] for c in candidates):
             reason = "no tidy layout of these objects fits the table within the arms' reach"
+            failures = getattr(imaginer, "last_failures", [])
+            if failures:
+                reason += ": no room for " + ", ".join(
+                    f"the {label}" + (f" at ({xy[0]:.2f}, {xy[1]:.2f}) m" if xy is not None
+                                      else "") for label, xy in failures)
         else:
             reason = "no imagined scene holds every observed object"
         return GoalScene((), (-1,) * len(labels), observation.capture_id, prompts[0],
                          db.negative, records, -1, 0.0, None, reason)
+    typical = float(np.median([j.record.tidiness for j in judged
+                               if j.record.category != "invalid"]))
+    kept = _least_effort(observation, best, typical, reach, doable, fits)
+    if kept is not None:
+        layout, tidy = kept
+        record = CandidateRecord(len(records), "as_found", 0, tuple(labels), tidy, True)
+        slots = tuple(GoalSlot(label, xy, yaw) for label, xy, yaw in layout)
+        render = getattr(imaginer, "render", None)
+        return GoalScene(slots, tuple(range(len(slots))), observation.capture_id,
+                         prompts[0], db.negative, records + (record,), record.index, tidy,
+                         render(slots) if render is not None else None)
     obs = best.observation
     slots = tuple(GoalSlot(obs.objects[j].label, obs.objects[j].xy, obs.objects[j].yaw)
                   for j in best.keep)
@@ -230,15 +302,71 @@ def imagine_goal(observation: SceneObservation, imaginer, read, spec, rng,
     background = backgrounds[int(rng.integers(len(backgrounds)))] if backgrounds else None
     image = remove_objects(best.candidate.rgb, extras, background)
     assignment = tuple(assign([(o.label, o.xy, o.yaw) for o in observation.objects],
-                              [(s.label, s.xy, s.yaw) for s in slots]))
+                              [(s.label, s.xy, s.yaw) for s in slots], _carriable(reach)))
     return GoalScene(slots, assignment, observation.capture_id, best.candidate.prompt,
                      db.negative, records, best.record.index, best.record.tidiness, image)
 
 
-def rematch(goal: GoalScene, observation: SceneObservation) -> GoalScene:
-    """The fixed layout, with the newly observed objects assigned to its slots."""
+# Tidiness a layout kept as found may fall short of the typical candidate's (the median of
+# the valid ones: imagined layouts of the same objects differ by a few hundredths among
+# themselves, in spacing and grouping) and still be kept.
+REPAIR_SLACK = 0.02
+# And it must keep the pattern a person sees at once, as every imagined layout does: headings
+# square to the table, each class pointing one way (the chosen candidate's terms, less
+# PATTERN_SLACK: a degree or so of perception's yaw error). The softer terms (spacing,
+# grouping) vary among imagined layouts themselves (test_effort:
+# test_a_messy_table_is_imagined_anew_not_repaired).
+PATTERN_TERMS = ("alignment", "orientation")
+PATTERN_SLACK = 0.03
+
+
+def _least_effort(observation, best: Judged, reference: float, reach, doable, fits):
+    """The table as found when it is about as tidy as a typical candidate (`reference`, less
+    REPAIR_SLACK) and keeps the chosen one's pattern (PATTERN_TERMS): nothing to do; else the table with a few objects re-slotted into its
+    pattern (imagination.effort.repairs), when that is as tidy and keeps the pattern, it serves at least as well as the chosen candidate by utility, and every
+    re-slotted object is doable and set down with room for the gripper:
+    (layout items in observation order, tidiness), else None (test_effort)."""
+    objects = observation.objects
+    n = len(objects)
+    target = _utility(best) if best.moves else -math.inf
+    if len(best.moves) < sum(reach(o.xy, o.xy) for o in objects):
+        target = -math.inf  # the candidate leaves reachable objects out: not comparable
+    items = [(o.label, o.xy, o.yaw) for o in objects]
+    imagined = [(best.observation.objects[j].label, best.observation.objects[j].xy,
+                 best.observation.objects[j].yaw) for j in best.keep]
+    floor = {t: v - PATTERN_SLACK for t, v in tidiness_terms(imagined).items()
+             if t in PATTERN_TERMS}
+    keeps_pattern = lambda layout: all(tidiness_terms(layout)[t] >= v for t, v in floor.items())
+    if tidiness(items) >= reference - REPAIR_SLACK and keeps_pattern(items):
+        return items, tidiness(items)  # as tidy as imagination makes it: left as it is
+    accept = lambda i, xy: reach(objects[i].xy, objects[i].xy) and reach(objects[i].xy, xy)
+    chosen = None
+    for layout, moved in repairs(items, accept)[1:]:
+        moves = [(layout[i][0], (*items[i][1], items[i][2]), (*layout[i][1], layout[i][2]))
+                 for i in moved]
+        if doable is not None and not all(doable(*m) for m in moves):
+            continue
+        standing = [(layout[i][0], (*layout[i][1], layout[i][2])) for i in range(n)
+                    if i not in moved]
+        if fits is not None and moves and not fits(moves, standing):
+            continue
+        tidy = tidiness(layout)
+        value = utility(tidy, moves, n)
+        if tidy < reference - REPAIR_SLACK or not keeps_pattern(layout):
+            continue  # not as tidy as imagination makes it: a relayout's work
+        if value >= target and (chosen is None or value > chosen[0]):
+            chosen = (value, layout)
+    if chosen is None:
+        return None
+    return chosen[1], tidiness(chosen[1])
+
+
+def rematch(goal: GoalScene, observation: SceneObservation, reach=None) -> GoalScene:
+    """The fixed layout, with the newly observed objects assigned to its slots (reach given:
+    each within its arm's reach where it can be, as imagine_goal assigns them)."""
     assignment = tuple(assign([(o.label, o.xy, o.yaw) for o in observation.objects],
-                              [(s.label, s.xy, s.yaw) for s in goal.slots]))
+                              [(s.label, s.xy, s.yaw) for s in goal.slots],
+                              _carriable(reach) if reach is not None else None))
     return dc.replace(goal, assignment=assignment, capture_id=observation.capture_id)
 
 

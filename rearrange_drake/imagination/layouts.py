@@ -173,3 +173,163 @@ def _overlapping(slots, gap: float = 0.005) -> bool:
     corners = [_corners(s) for s in slots]
     return any(obbs_overlap(corners[i], corners[j], gap)
                for i in range(len(slots)) for j in range(i))
+
+
+# Dense tables (issue 17): blocks per category, each placed at the nearest raster point where
+# it fits, split when it does not (test_layouts).
+RASTER_STEP = 0.02  # m between the anchors a block is tried at
+MAX_BLOCK_ROWS = 4  # a block is tried as 1..this many rows (or columns) of its objects
+BLOCK_GAP = 0.02  # m between blocks, and between the objects of one
+
+
+def dense_layout(labels, origins, rng, reach=None, region=None,
+                 failures: list | None = None) -> list[Slot] | None:
+    """A tidy layout for a crowded table: each category a block of rows (or columns) of
+    evenly spaced objects, elongated ones parallel and pointing one way, every block at the
+    raster point nearest where its objects stand at which it fits the table, keeps clear of
+    the blocks placed before it, and (reach given) lies within reach of every object of its
+    class that it is for. A block that fits nowhere is split in two by where its objects
+    stand (so a category whose objects lie before two arms gets a block at each), down to
+    single objects; None when even one object fits nowhere, its label (and where it stands)
+    appended to `failures`.
+
+    labels: the objects to lay out; origins: where each stands (xy), None for one that is not
+    on the table (an imagined extra); reach(pick_xy, place_xy) -> bool. Bounded: at most
+    2 len(labels) blocks, each tried at 2 MAX_BLOCK_ROWS shapes and the raster's points."""
+    labels = list(labels)
+    if not labels:
+        return []
+    half = (TABLE_SIZE[0] / 2, TABLE_SIZE[1] / 2)
+    x0, x1, y0, y1 = region or (-half[0], half[0], -half[1], half[1])
+    catalogue = load_catalogue()
+    order = list(catalogue)
+    origins = list(origins) if origins is not None else [None] * len(labels)
+    tokens = sorted(zip(labels, origins), key=lambda t: order.index(t[0]))
+    by_category: dict[str, list] = {}
+    for token in tokens:
+        by_category.setdefault(catalogue[token[0]].category, []).append(token)
+    pending = sorted(by_category.values(), key=len, reverse=True)  # the biggest first
+    heading = math.pi / 2 + (math.pi if rng.integers(2) else 0.0)
+    xs = np.arange(x0 + RASTER_STEP / 2, x1, RASTER_STEP)
+    ys = np.arange(y0 + RASTER_STEP / 2, y1, RASTER_STEP)
+    raster = np.array([(x, y) for x in xs for y in ys])
+    placed: list[Slot] = []
+    for _ in range(2 * len(labels)):  # each pass places a block or splits one
+        if not pending:
+            return placed
+        block = pending.pop(0)
+        slots = _place_block(block, placed, raster, heading, rng, reach, (x0, x1, y0, y1))
+        if slots is not None:
+            placed += slots
+        elif len(block) > 1:
+            pending[:0] = _split_by_origin(block)
+        else:
+            label, origin = block[0]
+            if failures is not None:
+                failures.append((label, origin))
+            return None
+    return placed if not pending else None
+
+
+def _place_block(block, placed, raster, heading, rng, reach, region) -> list[Slot] | None:
+    """The block's objects as rows (or columns) at the raster point nearest their mean
+    origin where every slot fits, none overlaps `placed`, and each is reached from every
+    origin of its class in the block (a class none of whose objects stands within reach:
+    from the slot itself). The table and clearance tests run on every raster point at once
+    (corner arrays); the exact overlap and the reach tests only where those pass."""
+    known = [o for _, o in block if o is not None]
+    centre = np.mean(known, axis=0) if known else np.zeros(2)
+    by_distance = raster[np.argsort(np.linalg.norm(raster - centre, axis=1))]
+    origins_of: dict[str, list] = {}
+    for label, origin in block:
+        if origin is not None:
+            origins_of.setdefault(label, []).append(origin)
+    items = [label for label, _ in block]
+    shapes = [(rows, along_x) for rows in range(1, min(MAX_BLOCK_ROWS, len(items)) + 1)
+              for along_x in (True, False)]
+    first = int(rng.integers(2))  # rows or columns first, seeded
+    shapes.sort(key=lambda s: (s[0], s[1] != bool(first)))
+    placed_corners = [_corners(s) for s in placed]
+    boxes = np.array([(c[:, 0].min(), c[:, 0].max(), c[:, 1].min(), c[:, 1].max())
+                      for c in placed_corners]).reshape(-1, 4)
+    x0, x1, y0, y1 = region
+    half = np.array(TABLE_SIZE) / 2 - EDGE_MARGIN
+    lo = np.maximum([x0, y0], -half)
+    hi = np.minimum([x1, y1], half)
+    for rows, along_x in shapes:
+        relative = _rows(items, rows, along_x, heading)
+        local = np.array([_corners(Slot(l, o, yaw)) for l, o, yaw in relative])  # (n, 4, 2)
+        # Every raster point at once: all corners on the table, inside the region.
+        corners = by_distance[:, None, None, :] + local[None]  # (anchors, n, 4, 2)
+        inside = np.all((corners >= lo) & (corners <= hi), axis=(1, 2, 3))
+        candidates = by_distance[inside]
+        if len(candidates) and len(boxes):
+            # Axis-aligned boxes of each slot against each placed one (BLOCK_GAP apart): the
+            # exact test only where some pair's boxes meet.
+            c = corners[inside]
+            slot_boxes = np.stack([c[..., 0].min(-1), c[..., 0].max(-1),
+                                   c[..., 1].min(-1), c[..., 1].max(-1)], -1)  # (a, n, 4)
+            meet = ((slot_boxes[:, :, None, 0] < boxes[None, None, :, 1] + BLOCK_GAP) &
+                    (slot_boxes[:, :, None, 1] > boxes[None, None, :, 0] - BLOCK_GAP) &
+                    (slot_boxes[:, :, None, 2] < boxes[None, None, :, 3] + BLOCK_GAP) &
+                    (slot_boxes[:, :, None, 3] > boxes[None, None, :, 2] - BLOCK_GAP))
+        else:
+            meet = np.zeros((len(candidates), len(local), 0), bool)
+        # Boxes square to the table are their own bounding boxes: meeting ones overlap.
+        square = all(_square(yaw) for _, _, yaw in relative) and all(_square(p.yaw)
+                                                                    for p in placed)
+        for a, anchor in enumerate(candidates):
+            pairs = np.argwhere(meet[a])
+            if len(pairs) and (square or any(obbs_overlap(local[i] + anchor, placed_corners[j],
+                                                          BLOCK_GAP) for i, j in pairs)):
+                continue
+            slots = [Slot(l, (float(anchor[0] + o[0]), float(anchor[1] + o[1])),
+                          float(yaw % (2 * math.pi))) for l, o, yaw in relative]
+            if reach is not None and not all(
+                    all(reach(o, s.xy) for o in origins_of[s.label]) if s.label in origins_of
+                    else reach(s.xy, s.xy) for s in slots):
+                continue
+            return slots
+    return None
+
+
+def _square(yaw: float) -> bool:
+    return abs(math.remainder(yaw, math.pi / 2)) < 1e-9
+
+
+def _rows(items, rows: int, along_x: bool, heading: float) -> list:
+    """items in `rows` lines (along x, or along y), stacked across BLOCK_GAP apart and
+    centred on 0: [(label, (dx, dy), yaw)]."""
+    per_row = math.ceil(len(items) / rows)
+    lines = [_line(items[k:k + per_row], along_x, BLOCK_GAP, heading if along_x else
+                   heading - math.pi / 2) for k in range(0, len(items), per_row)]
+    sizes = [size[1] if along_x else size[0] for _, size in lines]
+    cursor = -(sum(sizes) + BLOCK_GAP * (len(lines) - 1)) / 2
+    out = []
+    for (line, _), size in zip(lines, sizes):
+        centre = cursor + size / 2
+        out += [(label, (ox, oy + centre) if along_x else (ox + centre, oy), yaw)
+                for label, (ox, oy), yaw in line]
+        cursor += size + BLOCK_GAP
+    return out
+
+
+def _split_by_origin(block) -> list[list]:
+    """Two parts of a block, split at the widest gap between its objects' origins along the
+    axis they spread most along (objects with no origin to the smaller part), each kept in
+    catalogue order."""
+    known = [t for t in block if t[1] is not None]
+    unknown = [t for t in block if t[1] is None]
+    if len(known) >= 2:
+        xy = np.array([t[1] for t in known], float)
+        axis = int(np.argmax(xy.max(axis=0) - xy.min(axis=0)))
+        known.sort(key=lambda t: t[1][axis])
+        # At the widest gap between neighbours along it: objects before two arms part there.
+        cut = 1 + int(np.argmax(np.diff([t[1][axis] for t in known])))
+        a, b = known[:cut], known[cut:]
+    else:
+        a, b = known, []
+    for t in unknown:
+        (a if len(a) <= len(b) else b).append(t)
+    order = list(load_catalogue())
+    return [sorted(h, key=lambda t: order.index(t[0])) for h in (a, b) if h]

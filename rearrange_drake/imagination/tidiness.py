@@ -51,8 +51,12 @@ def tidiness_terms(items) -> dict[str, float]:
         grouping = float(np.mean([catalogue[items[k][0]].category ==
                                   catalogue[items[nearest[k]][0]].category
                                   for k in range(len(items))]))
+        # Only footprints whose circumscribed circles meet can overlap: the exact test runs
+        # on those pairs alone (same result; tidiness is scored many times a repair).
+        radius = np.array([0.5 * math.hypot(*catalogue[i[0]].footprint()) for i in items])
+        near = d <= radius[:, None] + radius[None]
         overlaps = sum(obbs_overlap(corners[i], corners[j]) for i in range(len(items))
-                       for j in range(i))
+                       for j in range(i) if near[i, j])
         separation = 1.0 - min(1.0, overlaps / len(items))
     else:
         spacing = grouping = separation = 1.0

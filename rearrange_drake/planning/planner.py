@@ -141,13 +141,15 @@ def palm_clear(labels: dict):
     return clear
 
 
-def palm_fits(moves) -> bool:
+def palm_fits(moves, standing=()) -> bool:
     """Whether a goal layout leaves the gripper room at every place: moves (label, pick,
-    place), each place clear, as palm_clear sees it, of the others' places. A layout that
-    puts a cup beside where a fork is set down would have the palm land on the cup, whatever
-    the order (imagination prefers layouts that fit)."""
+    place), each place clear, as palm_clear sees it, of the others' places and of the
+    objects `standing` where they are ((label, pose) pairs: those the goal leaves alone). A
+    layout that puts a cup beside where a fork is set down would have the palm land on the
+    cup, whatever the order (imagination prefers layouts that fit)."""
     places = [(label, place) for label, _, place in moves]
-    return not any(gripper_blocked(label, place, places[:k] + places[k + 1:],
+    standing = list(standing)
+    return not any(gripper_blocked(label, place, places[:k] + places[k + 1:] + standing,
                                    load_catalogue()[label].grasp.width)
                    for k, (label, place) in enumerate(places))
 

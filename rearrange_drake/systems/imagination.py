@@ -50,7 +50,7 @@ class ImaginationSystem(LeafSystem):
         counters = state.get_mutable_discrete_state(self._counters)
         counters.SetAtIndex(0, obs.capture_id)
         if goal.valid:
-            new = rematch(goal, obs)
+            new = rematch(goal, obs, self._reach)
         elif obs.objects:
             rng = np.random.default_rng([self._seed, int(attempts)])
             with self._timer.stage("imagination"):
