@@ -89,3 +89,21 @@ def test_a_messy_table_is_imagined_anew_not_repaired():
     obs, goal = _goal(messy)
     assert goal.valid and goal.candidates[goal.chosen].category in ("exact", "approx")
     assert len(_moved(obs, goal)) >= 3
+
+
+@pytest.mark.slow
+def test_a_run_on_a_tidy_table_ends_with_nothing_to_do(tmp_path):
+    """The whole run, through the kinect camera: the first look finds the table as tidy as
+    imagination would make it, so no arm moves and the run ends at once."""
+    from rearrange_drake.run import run_scenario
+    from rearrange_drake.scenario import scenario_from_dict
+
+    raw = {"name": "tidy", "seed": 0, "outputs": {"replay": False},
+           "robots": [{"kind": "ur3", "base_xyz": [0.0, -0.42, 0.75], "base_yaw_deg": 90},
+                      {"kind": "tiago", "base_xyz": [0.0, 0.62, 0.0], "base_yaw_deg": -90}],
+           "objects": [{"label": l, "xy": list(xy), "yaw_deg": math.degrees(yaw)}
+                       for l, xy, yaw in TIDY]}
+    report = run_scenario(scenario_from_dict(raw, "<tidy>"), tmp_path / "out")
+    assert report.ending == "nothing_to_do" and report.exit_status == 0
+    assert report.execution["moves"] == []
+    assert report.data["goal"]["candidates"][-1]["category"] == "as_found"
