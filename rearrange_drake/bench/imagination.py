@@ -212,7 +212,8 @@ def tidy_table(rng, catalogue, reach, max_tries: int = 20):
 
 def displace_one(rng, specs, reach, max_tries: int = 400):
     """The table with one object (drawn at random) put down elsewhere, at least 8 cm from
-    where it was, at a random yaw, within reach and 2 cm clear of the others:
+    where it was, at a random yaw, 2 cm clear of the others, where an arm that reaches its
+    place reaches it:
     (specs, its index), or (None, None) when no spot is found (bounded)."""
     import dataclasses as dc
 
@@ -230,8 +231,9 @@ def displace_one(rng, specs, reach, max_tries: int = 400):
         corners = object_corners(moved)
         if math.dist(xy, specs[which].xy) < 0.08 or not inside_rectangle(corners, half, 0.05):
             continue
-        if not reach(tuple(xy), tuple(xy)) or any(obbs_overlap(corners, c, 0.02)
-                                                  for c in others):
+        # Where one arm can carry it back: a one-arm table never needs a handover to tidy.
+        if not reach(tuple(xy), tuple(specs[which].xy)) or any(obbs_overlap(corners, c, 0.02)
+                                                               for c in others):
             continue
         return specs[:which] + [moved] + specs[which + 1:], which
     return None, None

@@ -282,9 +282,8 @@ def imagine_goal(observation: SceneObservation, imaginer, read, spec, rng,
             reason = "no imagined scene holds every observed object"
         return GoalScene((), (-1,) * len(labels), observation.capture_id, prompts[0],
                          db.negative, records, -1, 0.0, None, reason)
-    typical = float(np.median([j.record.tidiness for j in judged
-                               if j.record.category != "invalid"]))
-    kept = _least_effort(observation, best, typical, reach, doable, fits)
+    least = min(j.record.tidiness for j in judged if j.record.category != "invalid")
+    kept = _least_effort(observation, best, least, reach, doable, fits)
     if kept is not None:
         layout, tidy = kept
         record = CandidateRecord(len(records), "as_found", 0, tuple(labels), tidy, True)
@@ -307,10 +306,11 @@ def imagine_goal(observation: SceneObservation, imaginer, read, spec, rng,
                      db.negative, records, best.record.index, best.record.tidiness, image)
 
 
-# Tidiness a layout kept as found may fall short of the typical candidate's (the median of
-# the valid ones: imagined layouts of the same objects differ by a few hundredths among
-# themselves, in spacing and grouping) and still be kept.
-REPAIR_SLACK = 0.02
+# Tidiness a layout kept as found may fall short of the least tidy valid candidate's by and
+# still be kept: imagined layouts of the same objects differ by up to a tenth among
+# themselves (in spacing and grouping), and a table laid out as imagination lays one out
+# scores anywhere in that range (bench imagination's tidy tables).
+REPAIR_SLACK = 0.05
 # And it must keep the pattern a person sees at once, as every imagined layout does: headings
 # square to the table, each class pointing one way (the chosen candidate's terms, less
 # PATTERN_SLACK: a degree or so of perception's yaw error). The softer terms (spacing,
@@ -321,8 +321,9 @@ PATTERN_SLACK = 0.03
 
 
 def _least_effort(observation, best: Judged, reference: float, reach, doable, fits):
-    """The table as found when it is about as tidy as a typical candidate (`reference`, less
-    REPAIR_SLACK) and keeps the chosen one's pattern (PATTERN_TERMS): nothing to do; else the table with a few objects re-slotted into its
+    """The table as found when it is about as tidy as the least tidy valid candidate
+    (`reference`, less REPAIR_SLACK) and keeps the chosen one's pattern (PATTERN_TERMS):
+    nothing to do; else the table with a few objects re-slotted into its
     pattern (imagination.effort.repairs), when that is as tidy and keeps the pattern, it serves at least as well as the chosen candidate by utility, and every
     re-slotted object is doable and set down with room for the gripper:
     (layout items in observation order, tidiness), else None (test_effort)."""
