@@ -113,6 +113,16 @@ def run(args) -> dict:
             record["tidiness"] = round(goal.tidiness, 4)
         cases.append(record)
 
+    def least_effort_case(kind, k, specs, key):
+        """The table perceived and imagined; its case record; (observation, the indices of
+        the objects its goal moves)."""
+        obs = perceived(f"{kind}{k}", specs)
+        goal, _ = imagined(obs, key)
+        moved = moved_objects(obs, goal)
+        cases.append({"kind": kind, "table": k, "objects": len(specs), "valid": goal.valid,
+                      "moved": len(moved), "chosen": _chosen_category(goal)})
+        return obs, moved
+
     # Least effort: tidy tables, then each with one object displaced.
     tidy_moves, tidy_objects, extra_moves, displaced_moved = 0, 0, [], []
     for k in steps(range(args.tidy_tables), args.tidy_tables, args, "tidy tables"):
@@ -121,27 +131,18 @@ def run(args) -> dict:
         if specs is None:
             cases.append({"kind": "tidy", "table": k, "error": "no tidy layout drawn"})
             continue
-        obs = perceived(f"tidy{k}", specs)
-        goal, _ = imagined(obs, 20_000 + k)
-        moved = moved_objects(obs, goal)
+        obs, moved = least_effort_case("tidy", k, specs, 20_000 + k)
         tidy_moves += len(moved)
         tidy_objects += len(obs.objects)
-        cases.append({"kind": "tidy", "table": k, "objects": len(specs), "valid": goal.valid,
-                      "moved": len(moved), "chosen": _chosen_category(goal)})
         displaced, which = displace_one(table_rng, specs, reach)
         if displaced is None:
             cases.append({"kind": "displaced", "table": k, "error": "no spot to displace to"})
             continue
-        obs = perceived(f"displaced{k}", displaced)
-        goal, _ = imagined(obs, 30_000 + k)
-        moved = moved_objects(obs, goal)
+        obs, moved = least_effort_case("displaced", k, displaced, 30_000 + k)
         target_index = _observed_index(obs, displaced[which])
         extra_moves.append(len(moved - {target_index}))
         displaced_moved.append(target_index in moved)
-        cases.append({"kind": "displaced", "table": k, "objects": len(displaced),
-                      "valid": goal.valid, "moved": len(moved),
-                      "displaced_moved": target_index in moved,
-                      "chosen": _chosen_category(goal)})
+        cases[-1]["displaced_moved"] = target_index in moved
 
     n = max(len(categories), 1)
     share = lambda c: categories.count(c) / n
@@ -242,23 +243,15 @@ def displace_one(rng, specs, reach, max_tries: int = 400):
 def moved_objects(obs, goal) -> set:
     """Indices of the observed objects the goal would move: beyond the planner's tolerance
     of their slot (an object with no slot stays)."""
-    from rearrange_drake.geometry import yaw_error
-    from rearrange_drake.models import load_catalogue
+    from rearrange_drake.planning.planner import within_tolerance
     from rearrange_drake.scene import Tolerance
 
     if not goal.valid:
         return set()
-    tol, catalogue = Tolerance(), load_catalogue()
-    out = set()
-    for k, (o, j) in enumerate(zip(obs.objects, goal.assignment)):
-        if j < 0:
-            continue
-        slot = goal.slots[j]
-        period = catalogue[o.label].symmetry_period()
-        if math.dist(o.xy, slot.xy) > tol.position or \
-                yaw_error(o.yaw, slot.yaw, period) > tol.yaw:
-            out.add(k)
-    return out
+    slots = goal.slots
+    return {k for k, (o, j) in enumerate(zip(obs.objects, goal.assignment))
+            if j >= 0 and not within_tolerance((*o.xy, o.yaw), (*slots[j].xy, slots[j].yaw),
+                                               o.label, Tolerance())}
 
 
 def _observed_index(obs, spec) -> int:

@@ -15,9 +15,9 @@ import math
 import numpy as np
 
 from rearrange_drake.geometry import obb_corners, obbs_overlap, yaw_error
-from rearrange_drake.imagination.layouts import Slot, _fits
+from rearrange_drake.imagination.layouts import TABLE_REGION, Slot, _fits
 from rearrange_drake.imagination.tidiness import tidiness, tidiness_terms
-from rearrange_drake.models import TABLE_SIZE, load_catalogue
+from rearrange_drake.models import load_catalogue
 from rearrange_drake.scene import Tolerance
 
 # Tidiness a full relayout's effort (about 1.5 an object) must buy: some 0.1. So a table as
@@ -69,10 +69,11 @@ def repairs(items, accept=None, max_repaired: int | None = None) -> list[tuple[l
         max_repaired = min(MAX_REPAIRED, max(1, int(MAX_REPAIRED_SHARE * len(layout))))
     for _ in range(max_repaired if len(layout) > 1 else 0):
         best = None
+        corners = [_corners(item) for item in layout]  # the others' footprints, once a step
         for i in _shortlist(layout, moved):
             for spot in _spots(layout, i):
-                if not _clear(layout, i, spot) or (accept is not None and
-                                                   not accept(i, spot[1])):
+                if not _clear(corners, i, spot) or (accept is not None and
+                                                    not accept(i, spot[1])):
                     continue
                 trial = layout[:i] + [spot] + layout[i + 1:]
                 score = _repair_score(trial)
@@ -151,18 +152,16 @@ def _distinct(yaws, tolerance: float = 0.01) -> list[float]:
     return out
 
 
-def _clear(layout, i, spot) -> bool:
-    """Whether object i at spot fits the table and keeps REPAIR_GAP from the others."""
-    catalogue = load_catalogue()
+def _corners(item) -> np.ndarray:
+    label, xy, yaw = item
+    return obb_corners(xy, load_catalogue()[label].footprint(), yaw)
+
+
+def _clear(corners, i, spot) -> bool:
+    """Whether object i at spot fits the table and keeps REPAIR_GAP from the others
+    (corners: every object's footprint corners, in layout order)."""
     label, xy, yaw = spot
-    if not _fits(Slot(label, xy, yaw), _table()):
+    if not _fits(Slot(label, xy, yaw), TABLE_REGION):
         return False
-    mine = obb_corners(xy, catalogue[label].footprint(), yaw)
-    return not any(obbs_overlap(mine, obb_corners(o_xy, catalogue[o].footprint(), o_yaw),
-                                REPAIR_GAP)
-                   for j, (o, o_xy, o_yaw) in enumerate(layout) if j != i)
-
-
-def _table() -> tuple[float, float, float, float]:
-    half = (TABLE_SIZE[0] / 2, TABLE_SIZE[1] / 2)
-    return (-half[0], half[0], -half[1], half[1])
+    mine = _corners(spot)
+    return not any(obbs_overlap(mine, c, REPAIR_GAP) for j, c in enumerate(corners) if j != i)

@@ -333,33 +333,36 @@ def _least_effort(observation, best: Judged, reference: float, reach, doable, fi
     if len(best.moves) < sum(reach(o.xy, o.xy) for o in objects):
         target = -math.inf  # the candidate leaves reachable objects out: not comparable
     items = [(o.label, o.xy, o.yaw) for o in objects]
+    as_found = tidiness(items)
     imagined = [(best.observation.objects[j].label, best.observation.objects[j].xy,
                  best.observation.objects[j].yaw) for j in best.keep]
     floor = {t: v - PATTERN_SLACK for t, v in tidiness_terms(imagined).items()
              if t in PATTERN_TERMS}
     keeps_pattern = lambda layout: all(tidiness_terms(layout)[t] >= v for t, v in floor.items())
-    if tidiness(items) >= reference - REPAIR_SLACK and keeps_pattern(items):
-        return items, tidiness(items)  # as tidy as imagination makes it: left as it is
+    if as_found >= reference - REPAIR_SLACK and keeps_pattern(items):
+        return items, as_found  # as tidy as imagination makes it: left as it is
     accept = lambda i, xy: reach(objects[i].xy, objects[i].xy) and reach(objects[i].xy, xy)
     chosen = None
     for layout, moved in repairs(items, accept)[1:]:
+        tidy = tidiness(layout)
+        if tidy < reference - REPAIR_SLACK or not keeps_pattern(layout):
+            continue  # not as tidy as imagination makes it: a relayout's work
         moves = [(layout[i][0], (*items[i][1], items[i][2]), (*layout[i][1], layout[i][2]))
                  for i in moved]
+        value = utility(tidy, moves, n)
+        if value < target or (chosen is not None and value <= chosen[0]):
+            continue
+        # The IK and gripper checks last: the costly ones, on a repair that would be chosen.
         if doable is not None and not all(doable(*m) for m in moves):
             continue
         standing = [(layout[i][0], (*layout[i][1], layout[i][2])) for i in range(n)
                     if i not in moved]
         if fits is not None and moves and not fits(moves, standing):
             continue
-        tidy = tidiness(layout)
-        value = utility(tidy, moves, n)
-        if tidy < reference - REPAIR_SLACK or not keeps_pattern(layout):
-            continue  # not as tidy as imagination makes it: a relayout's work
-        if value >= target and (chosen is None or value > chosen[0]):
-            chosen = (value, layout)
+        chosen = (value, layout, tidy)
     if chosen is None:
         return None
-    return chosen[1], tidiness(chosen[1])
+    return chosen[1], chosen[2]
 
 
 def rematch(goal: GoalScene, observation: SceneObservation, reach=None) -> GoalScene:

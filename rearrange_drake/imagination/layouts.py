@@ -18,6 +18,8 @@ STRATEGIES = ("rows", "columns", "grid", "clusters")
 EDGE_MARGIN = 0.05  # m
 MAX_PLACEMENT_TRIES = 60  # anchors tried per proposal
 ELONGATED = 1.6  # length / width above which an object is laid parallel to its group
+# The whole table top (x0, x1, y0, y1): a layout's region unless one is given.
+TABLE_REGION = (-TABLE_SIZE[0] / 2, TABLE_SIZE[0] / 2, -TABLE_SIZE[1] / 2, TABLE_SIZE[1] / 2)
 
 
 @dc.dataclass(frozen=True)
@@ -90,8 +92,7 @@ def propose_layout(labels, rng, accept=None, region=None, anchors=None,
 
 
 def _propose(labels, strategy, rng, accept, region, anchors, group_anchors) -> list[Slot] | None:
-    half = (TABLE_SIZE[0] / 2, TABLE_SIZE[1] / 2)
-    x0, x1, y0, y1 = region or (-half[0], half[0], -half[1], half[1])
+    x0, x1, y0, y1 = region or TABLE_REGION
     if strategy == "clusters":
         return _clusters(labels, rng, accept, (x0, x1, y0, y1), anchors, group_anchors)
     gap = float(rng.uniform(0.02, 0.05))
@@ -199,8 +200,7 @@ def dense_layout(labels, origins, rng, reach=None, region=None,
     labels = list(labels)
     if not labels:
         return []
-    half = (TABLE_SIZE[0] / 2, TABLE_SIZE[1] / 2)
-    x0, x1, y0, y1 = region or (-half[0], half[0], -half[1], half[1])
+    x0, x1, y0, y1 = region or TABLE_REGION
     catalogue = load_catalogue()
     order = list(catalogue)
     origins = list(origins) if origins is not None else [None] * len(labels)

@@ -27,7 +27,8 @@ def tidiness_terms(items) -> dict[str, float]:
         return {k: 1.0 for k in ("alignment", "orientation", "spacing", "grouping", "margins",
                                  "separation")}
     xy = np.array([i[1] for i in items], float)
-    corners = [obb_corners(i[1], catalogue[i[0]].footprint(), i[2]) for i in items]
+    footprints = [catalogue[i[0]].footprint() for i in items]
+    corners = [obb_corners(i[1], f, i[2]) for i, f in zip(items, footprints)]
 
     directed = [i for i in items if catalogue[i[0]].symmetry != "full"]
     alignment = np.mean([1.0 - min(1.0, yaw_error(y, 0.0, math.pi / 2) / (math.pi / 4))
@@ -53,7 +54,7 @@ def tidiness_terms(items) -> dict[str, float]:
                                   for k in range(len(items))]))
         # Only footprints whose circumscribed circles meet can overlap: the exact test runs
         # on those pairs alone (same result; tidiness is scored many times a repair).
-        radius = np.array([0.5 * math.hypot(*catalogue[i[0]].footprint()) for i in items])
+        radius = np.array([0.5 * math.hypot(*f) for f in footprints])
         near = d <= radius[:, None] + radius[None]
         overlaps = sum(obbs_overlap(corners[i], corners[j]) for i in range(len(items))
                        for j in range(i) if near[i, j])

@@ -18,7 +18,8 @@ from rearrange_drake.motion.reach import Reach
 from rearrange_drake.planning.order import Item, interleave_arms, plan_order
 from rearrange_drake.scene import Move, Plan, Tolerance
 
-def _within(obs_pose, goal_pose, label, tol: Tolerance) -> bool:
+def within_tolerance(obs_pose, goal_pose, label, tol: Tolerance) -> bool:
+    """Whether an object of class `label` at obs_pose (x, y, yaw) counts as at goal_pose."""
     period = load_catalogue()[label].symmetry_period()
     return (math.hypot(obs_pose[0] - goal_pose[0], obs_pose[1] - goal_pose[1]) <= tol.position
             and yaw_error(obs_pose[2], goal_pose[2], period) <= tol.yaw)
@@ -59,7 +60,7 @@ def _items(observation, goal, tol: Tolerance) -> tuple[list, dict, list]:
         slot = goal.slots[slot_index]
         start = (obj.xy[0], obj.xy[1], obj.yaw)
         target = (slot.xy[0], slot.xy[1], slot.yaw)
-        if _within(start, target, obj.label, tol):
+        if within_tolerance(start, target, obj.label, tol):
             target = start  # already tidy: stays (plan_order skips it)
         items.append(Item(str(k), catalogue[obj.label].footprint(), start, target))
         labels[str(k)] = obj.label
