@@ -173,7 +173,8 @@ def test_an_unusable_capacity_gives_way_to_the_next(monkeypatch):
     stays = dc.replace(config, n_states=12, reg_scale=0.0, threshold=math.inf)
     assert np.abs(generate_path(demos, frames, times, leaves).path).max() > 1.2
     assert relevance.usable(generate_path(demos, frames, times, stays).path, frames, config)
-    monkeypatch.setattr(relevance, "capacities", lambda *a, **k: [(leaves, 0.7), (stays, 0.3)])
+    monkeypatch.setattr(relevance, "capacities", lambda *a, **k: (
+        [(leaves, 0.7), (stays, 0.3)], np.array([[0.7] * 21, [0.3] * 21])))
     result = generate_path(demos, frames, times, config)
     assert result.capacities == [(12, 0.0, math.inf, 1.0)]
     assert relevance.usable(result.path, frames, config)
@@ -221,3 +222,47 @@ def test_frame_sets_drop_a_frame_that_carries_nothing():
     three = generate_path(train, held.frames, held.t, select=False)
     assert set(two.frames) == {(0, 1)} and set(three.frames) == {None}
     assert err(two.path) < err(three.path) and err(result.path) < err(three.path)
+
+
+def test_capacities_are_weighted_phase_by_phase():
+    """Held-out errors weigh the capacities near each phase of the path (time_local), not
+    once for the whole path: on the synthetic data (a loop, then an approach) that takes the
+    start and the end from the capacities best there, and the path's mean error no worse."""
+    splits = splits_from_records(synthetic.records()[:10])
+    err = {True: [], False: []}
+    for s in splits:
+        for local in (True, False):
+            path = generate_path(s.train, s.test_frames, s.test_t,
+                                 LfdConfig(time_local=local), select=False).path
+            d = np.linalg.norm(path - s.truth, axis=1)
+            err[local].append((d[0], d[-1], d.mean()))
+    local, whole = np.mean(err[True], axis=0), np.mean(err[False], axis=0)
+    assert local[0] < 0.9 * whole[0] and local[1] < 0.9 * whole[1]
+    assert local[2] <= whole[2] * 1.01
+    # The phase weights of the fitted members make the path: they sum to 1 at every step.
+    ranked, curves = capacities(splits[0].train, LfdConfig(), select=False, with_curves=True)
+    assert curves.shape == (len(ranked), LfdConfig().local_points)
+    assert np.all(curves >= 0) and np.all(curves.sum(axis=0) <= 1 + 1e-9)
+    assert [w for _, w in ranked] == pytest.approx(list(curves.mean(axis=1) /
+                                                        curves.mean(axis=1).sum()), rel=1e-6)
+
+
+def test_frame_weights_must_earn_their_place():
+    rng = np.random.default_rng(4)
+    demos = [dc.replace(d, frames=[*d.frames, TaskFrame.planar(rng.uniform(-1, 1, 2),
+                                                               rng.uniform(0, 2 * math.pi))])
+             for d in demo_set(n=7, seed=2)]  # a third frame placed at random
+    train, held = demos[:-1], demos[-1]
+    grid = ((1.0, 1.0, 1.0), (1.0, 1.0, 0.1))
+    result = generate_path(train, held.frames, held.t, LfdConfig(frame_weight_grid=grid),
+                           select=False)
+    assert set(result.frame_weights) == {grid[1]}  # it carries nothing: down-weighted
+    err = lambda p: np.linalg.norm(p - held.x, axis=1).mean()  # noqa: E731
+    plain = generate_path(train, held.frames, held.t, select=False)
+    assert set(plain.frame_weights) == {None} and err(result.path) < err(plain.path)
+    # Where no alternative is clearly better, the first (the default) stays.
+    two = demo_set(n=7, seed=2)
+    same = ((1.0, 1.0), (1.0, 0.02))  # the goal frame all but left out: worse
+    result = generate_path(two[:-1], two[-1].frames, two[-1].t,
+                           LfdConfig(frame_weight_grid=same), select=False)
+    assert set(result.frame_weights) == {same[0]}

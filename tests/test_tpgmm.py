@@ -78,6 +78,29 @@ def test_binned_paths_match_the_model():
             np.testing.assert_allclose(path, model.reproduce(held.frames, held.t)[0], atol=1e-9)
 
 
+def test_frame_weights_scale_each_frame_in_the_product():
+    means, covs = np.array([[0.0], [2.0]]), np.array([[[1.0]], [[1.0]]])
+    m, c = product_of_gaussians(means, covs, weights=[1.0, 0.0])  # the second left out
+    assert m[0] == pytest.approx(0.0) and c[0, 0] == pytest.approx(1.0)
+    m, c = product_of_gaussians(means, covs, weights=[1.0, 3.0])  # precisions 1 and 3
+    assert m[0] == pytest.approx(1.5) and c[0, 0] == pytest.approx(0.25)
+    # The batched binned paths (what cross-validation scores) match a model with the weights.
+    demos = demo_set()
+    z = TPGMM.project(demos[:6])
+    held = demos[7]
+    grid = np.array([[1.0, 1.0], [1.0, 0.2], [0.0, 1.0]])
+    for k, paths in zip((2, 6), binned_paths(z, held.frames, held.t, (2, 6), 1e-8, 1e-4,
+                                             [0.0, 1e-2], grid)):
+        assert paths.shape[:2] == (3, 2)
+        for w, per_reg in zip(grid, paths):
+            for r, path in zip([0.0, 1e-2], per_reg):
+                model = TPGMM(k, reg=1e-8, reg_init=1e-4, max_iter=0, reg_scale=r,
+                              frame_weights=w)
+                model.fit_data(z)
+                np.testing.assert_allclose(path, model.reproduce(held.frames, held.t)[0],
+                                           atol=1e-9)
+
+
 def test_reg_scale_follows_the_data_units():
     demos = demo_set(n=4)
     z = TPGMM.project(demos)

@@ -14,8 +14,9 @@ alignment (which separates shape from timing). Methods:
 - tpgmm: classic TPGMM on the 2 object frames, all demonstrations
 - promp: a ProMP's mean movement (it has no task parameters)
 
-tpgmm and tpgmm4 choose their states and regularisation the same way (so tpgmm4 is ours
-without relevance selection); `--states K` fixes the number of states of all three.
+tpgmm and tpgmm4 choose their states and regularisation the same way, the capacities weighted
+phase by phase (lfd/relevance.py's `time_local`), so tpgmm4 is ours without relevance
+selection; `--states K` fixes the number of states of all three.
 `ours_fixed{K}_...`: ours with K states fixed, for each K of the grid (the other
 choices still made from the data): the best of them is what the defaults are held to.
 `sweep71` repeats sweeping over the 71 splits whose training set holds no augmented copy of

@@ -29,6 +29,28 @@ demonstrations alone by grouped leave-one-out cross-validation (lfd/selection.py
 `capacities`), and returns the weighted mean path of the best-scored capacities. Scoring fits
 time-binned TPGMMs (EM's starting point, no EM: a fraction of the cost); the members of the
 final path run EM. `--states K` style use: a value set in LfdConfig is not searched.
+
+Phase by phase (`time_local`, the default). The held-out errors are also kept near each of
+`local_points` phases of the path (a Gaussian kernel over the normalised time), and the
+capacities are weighted at each phase by the errors there: one capacity may follow a loop
+best while another puts the start or the end where the frames say. The path at time t is the
+members' mix at t's phase (where none of the fitted members won a phase, their global
+shares); the members are the heaviest by their mean weight over the phases, except where one
+path alone is fitted (member_count 1: many demonstrations), which is the capacity best over
+the whole path (a single capacity best at some phases is worse there: sweeping from all 33
+other demonstrations, mean 117.8 mm against 104.3). On the synthetic data it halves the
+start and end errors of the whole-path weights (ours 5.5 / 1.7 mm -> 3.6 / 0.7, mean 40.0 ->
+39.3; test_capacities_are_weighted_phase_by_phase).
+Every TPGMM here (ours, and the baselines with select=False) weighs its capacities this way.
+
+Soft frame relevance (`frame_weights`, `frame_weight_grid`). A frame's precision in the
+Gaussian product can be scaled by a weight (0 leaves it out), the candidate weight vectors
+chosen like the rest; another vector than the first must beat it clearly on the held-out
+cases (`weights_must_earn`). Off by default: on the synthetic data, weighting the two pair
+frames at 0.1 (grid (1,1,1,1), (1,1,.1,.1), no earning) brings ours' mean to 33.8 mm (2-frame
+TPGMM 34.3), but on Table 4's sweeping the same choice costs 62.0 / 107.6 / 107.9 mm against
+59.2 / 105.1 / 106.1 without it: six demonstrations do not tell the frames apart reliably
+(with earning, the gain on the synthetic data is gone: 38.0).
 """
 
 import dataclasses as dc
@@ -60,6 +82,16 @@ class LfdConfig:
     threshold_grid: tuple = (PAPER_THRESHOLD, math.inf)  # inf: none irrelevant by KL
     frames: tuple | None = None  # indices of the frames the model uses; None: all of them
     frame_sets: tuple | None = None  # candidate `frames`, chosen like the rest (None: frames)
+    frame_weights: tuple | None = None  # precision weight of each (used) frame in the
+    # Gaussian product (soft frame relevance); None: 1 each, the plain product
+    frame_weight_grid: tuple | None = None  # candidate frame_weights, the first the default
+    # (None: frame_weights only). Off by default: see the module docstring
+    weights_must_earn: bool = True  # another weight vector replaces the first only where
+    # clearly better on the held-out cases (test_frame_weights_must_earn_their_place)
+    earn_sigmas: float = 1.0  # "clearly": by this many standard errors of the differences
+    time_local: bool = True  # capacities weighted phase by phase (module docstring)
+    local_points: int = 21  # phases at which the held-out errors weigh the capacities
+    local_width: float = 0.08  # kernel width (in phase) of those local errors
     cv_holdouts: int = 6  # at most this many held-out groups score the capacities
     cv_points: int = 12  # capacities are scored on about this many points per demonstration
     max_members: int = 8  # at most this many capacities share the path (each an EM fit) ...
@@ -116,7 +148,7 @@ def new_model(config: LfdConfig, em: bool = True) -> TPGMM:
         raise ValueError("n_states is not chosen yet: resolve the config first")
     return TPGMM(config.n_states, reg=config.reg, reg_init=config.reg_init,
                  max_iter=config.max_iter if em else 0, tol=config.tol,
-                 reg_scale=config.reg_scale or 0.0)
+                 reg_scale=config.reg_scale or 0.0, frame_weights=config.frame_weights)
 
 
 def fit_tpgmm(demos, config: LfdConfig, start_from: TPGMM | None = None,
@@ -260,6 +292,8 @@ class LfdResult:
     # weight)] whose paths were averaged, heaviest first
     frames: list = dc.field(default_factory=list)  # the frame indices each of them used
     # (None: all)
+    frame_weights: list = dc.field(default_factory=list)  # the frame weights each of them
+    # used (None: 1 each)
 
 
 # ---------------------------------------------------------------- capacity
@@ -280,7 +314,9 @@ def _grids(config: LfdConfig, demos, select: bool):
         thresholds = [math.inf] + [th for th in config.threshold_grid if th != math.inf]
     frame_sets = [config.frames] if config.frame_sets is None else \
         [tuple(f) for f in config.frame_sets]
-    return states, regs, thresholds, frame_sets
+    weights = [config.frame_weights] if config.frame_weight_grid is None else \
+        [tuple(w) for w in config.frame_weight_grid]
+    return states, regs, thresholds, frame_sets, weights
 
 
 def restrict(demo, frames):
@@ -288,8 +324,18 @@ def restrict(demo, frames):
     return demo if frames is None else dc.replace(demo, frames=[demo.frames[i] for i in frames])
 
 
+def phase_kernel(t, points: int, width: float) -> np.ndarray:
+    """(points, T): rows averaging values at times t near each of `points` phases in [0, 1]
+    (a Gaussian kernel of `width` in phase)."""
+    t = np.asarray(t, float)
+    phase = (t - t[0]) / max(t[-1] - t[0], 1e-12)
+    g = np.linspace(0.0, 1.0, points)
+    k = np.exp(-0.5 * ((g[:, None] - phase[None]) / width) ** 2)
+    return k / k.sum(axis=1, keepdims=True)
+
+
 def capacities(demos, config: LfdConfig, select: bool = True,
-               validation=()) -> list[tuple[LfdConfig, float]]:
+               validation=(), with_curves: bool = False, fitted: int | None = None):
     """(config, weight) of the capacities whose paths make the result, chosen from the
     demonstrations (and validation demonstrations) alone, heaviest first.
 
@@ -301,24 +347,33 @@ def capacities(demos, config: LfdConfig, select: bool = True,
        the heaviest capacity's whole pipeline; it replaces inf (no pruning) only where it is
        better on the held-out cases by more than their standard error (pruning throws
        demonstrations away: it must earn that).
+
+    Frame weight vectors (frame_weight_grid) are candidates like the rest; with
+    weights_must_earn another than the first stays only where clearly better at the first's
+    own capacity weights. With time_local the members are the heaviest by their mean weight
+    over the phases, unless `fitted` (how many generate_path fits) is 1; with_curves=True also
+    returns each member's weight at each phase (members, local_points), which generate_path
+    mixes the paths by.
     """
-    states, regs, thresholds, frame_sets = _grids(config, demos, select)
-    combos = [(f, k, r) for f in frame_sets for k in states for r in regs]
+    states, regs, thresholds, frame_sets, weights = _grids(config, demos, select)
+    combos = [(f, w, k, r) for f in frame_sets for w in weights for k in states for r in regs]
 
-    def fixed(f, k, r, th):
-        return dc.replace(config, frames=f, frame_sets=None, n_states=k, reg_scale=r,
-                          threshold=th)
+    def fixed(f, w, k, r, th):
+        return dc.replace(config, frames=f, frame_sets=None, frame_weights=w,
+                          frame_weight_grid=None, n_states=k, reg_scale=r, threshold=th)
 
+    single = [(fixed(*combos[0], thresholds[0]), 1.0)]
     if len(combos) == 1 and len(thresholds) == 1:
-        return [(fixed(*combos[0], thresholds[0]), 1.0)]
+        return (single, np.ones((1, config.local_points))) if with_curves else single
     thinned = [_subsample(d, config.cv_points) for d in demos]
     # Held-out cases on all the frames (copies are the same path in some frame), then seen
     # through each frame set.
     cases = cv.holdout_cases(thinned, [_subsample(v, config.cv_points) for v in validation],
                              config.cv_holdouts)
     if not cases:
-        return [(fixed(*combos[0], thresholds[0]), 1.0)]
-    errors = np.empty((len(frame_sets), len(states), len(regs), len(cases)))
+        return (single, np.ones((1, config.local_points))) if with_curves else single
+    errors = np.empty((len(frame_sets), len(weights), len(states), len(regs), len(cases)))
+    local = np.empty(errors.shape + (config.local_points,))  # errors near each phase
     seen = {}  # frame set -> (cases through it, projection cache)
     for f, frames in enumerate(frame_sets):
         view = {}
@@ -327,25 +382,55 @@ def capacities(demos, config: LfdConfig, select: bool = True,
         seen[frames] = (through, {})
         for c, (train, held) in enumerate(through):
             z = _project(train, seen[frames][1])
+            grid = None if weights == [None] else \
+                np.array([np.ones(len(held.frames)) if w is None else w for w in weights])
             paths = binned_paths(z, held.frames, held.t, states, config.reg, config.reg_init,
-                                 regs)
+                                 regs, grid)
+            kernel = phase_kernel(held.t, config.local_points, config.local_width)
             for i, p in enumerate(paths):
-                errors[f, i, :, c] = np.linalg.norm(p - held.x[None], axis=2).mean(axis=1)
+                e = np.linalg.norm(p - held.x, axis=-1)
+                errors[f, :, i, :, c] = e.mean(axis=-1)
+                local[f, :, i, :, c] = e @ kernel.T
+    if len(weights) > 1 and config.weights_must_earn:
+        # The first weight vector is the default; another replaces it only where it beats
+        # it clearly on the held-out cases, at the default's own capacities.
+        shape = errors.shape
+        flat = errors.reshape(shape[0], shape[1], -1, shape[-1])  # (F, W, S*R, C)
+        chosen = np.zeros(shape[0], int)
+        for f in range(shape[0]):
+            base_w = cv.capacity_weights(flat[f, 0])
+            ens = np.einsum("c,wch->wh", base_w, flat[f])
+            best = int(np.argmin(ens.mean(axis=1)))
+            if best != 0 and cv.clearly_better(ens[best], ens[0], config.earn_sigmas):
+                chosen[f] = best
+        keep = np.zeros(shape[:2], bool)
+        keep[np.arange(shape[0]), chosen] = True
+        errors = np.where(keep[:, :, None, None, None], errors, np.inf)
+        local = np.where(keep[:, :, None, None, None, None], local, np.inf)
     errors = errors.reshape(len(combos), len(cases))
+    local = local.reshape(len(combos), len(cases), -1)
     members = cv.heaviest(cv.capacity_weights(errors), config.max_members)
+    if config.time_local and fitted != 1:
+        alpha = np.stack([cv.capacity_weights(local[:, :, g]) for g in range(local.shape[2])],
+                         axis=1)  # (C, G)
+        members = cv.heaviest(alpha.mean(axis=1), config.max_members)
+        curves = alpha[[m for m, _ in members]]
+    else:
+        curves = np.repeat(np.array([[w] for _, w in members]), config.local_points, axis=1)
     threshold = thresholds[0]
     if len(thresholds) > 1:
-        frames, k, r = combos[members[0][0]]
+        frames, w, k, r = combos[members[0][0]]
         base = errors[members[0][0]]
         through, cache = seen[frames]
         for th in thresholds[1:]:
-            trial = fixed(None, k, r, th)  # on demonstrations already restricted
+            trial = fixed(None, w, k, r, th)  # on demonstrations already restricted
             pruned = np.array([cv.mean_error(
                 _generate(train, held.frames, held.t, trial, True, em=False, cache=cache).path,
                 held.x) for train, held in through])
             if cv.clearly_better(pruned, base):
                 threshold, base = th, pruned
-    return [(fixed(*combos[m], threshold), w) for m, w in members]
+    out = [(fixed(*combos[m], threshold), w) for m, w in members]
+    return (out, curves) if with_curves else out
 
 
 def member_count(demos, config: LfdConfig) -> int:
@@ -359,7 +444,8 @@ def member_count(demos, config: LfdConfig) -> int:
 def resolve(config: LfdConfig, demos, select: bool = True) -> LfdConfig:
     """The config with the heaviest capacity chosen on these demonstrations."""
     if config.n_states is not None and config.reg_scale is not None and \
-            (config.threshold is not None or not select) and config.frame_sets is None:
+            (config.threshold is not None or not select) and config.frame_sets is None and \
+            config.frame_weight_grid is None:
         return config
     return capacities(demos, config, select)[0][0]
 
@@ -370,14 +456,17 @@ def generate_path(demos, new_frames, times, config: LfdConfig | None = None,
                   select: bool = True, validation=()) -> LfdResult:
     """Alg. 2: fit, select relevant demonstrations, refit, reproduce, for each capacity chosen
     from the demonstrations (and `validation` demonstrations, used only to score capacities);
-    the result is their weighted mean. `select=False` is the classic TPGMM (all
-    demonstrations). With a workspace, capacities whose path is not usable are left out
+    the result is their weighted mean, phase by phase (time_local). `select=False` is the
+    classic TPGMM (all demonstrations). With a workspace, capacities whose path is not usable
+    are left out
     while some path is, and when none of the member_count heaviest is usable the next ones
     are tried in turn (test_an_unusable_capacity_gives_way_to_the_next)."""
     config = config or LfdConfig()
-    ranked = capacities(demos, config, select, validation)
     count = member_count(demos, config)
+    ranked, curves = capacities(demos, config, select, validation, with_curves=True,
+                                fitted=count)
     members = [(_generate(demos, new_frames, times, c, select), c, w) for c, w in ranked[:count]]
+    curve_of = {id(c): curves[i] for i, (c, _) in enumerate(ranked)}
     if config.workspace is not None:
         fine = [m for m in members if usable(m[0].path, new_frames, config)]
         for c, w in ranked[count:]:  # bounded by max_members: the next capacities, one by one
@@ -388,16 +477,24 @@ def generate_path(demos, new_frames, times, config: LfdConfig | None = None,
         members = fine or members
     weights = np.array([w for _, _, w in members])
     weights /= weights.sum()
+    t = np.asarray(times, float)
+    phase = (t - t[0]) / max(t[-1] - t[0], 1e-12)
+    grid = np.linspace(0.0, 1.0, config.local_points)
+    at = np.stack([np.interp(phase, grid, curve_of[id(c)]) for _, c, _ in members])  # (M, T)
+    total = at.sum(axis=0, keepdims=True)
+    # Where none of the fitted members won the phase, their global shares.
+    at = np.where(total > 1e-12, at / np.maximum(total, 1e-300), weights[:, None])
     paths = np.stack([r.path for r, _, _ in members])
-    path = np.einsum("m,mtd->td", weights, paths)
+    path = np.einsum("mt,mtd->td", at, paths)
     spread = paths - path[None]
     # Law of total covariance over the members.
-    covs = (np.einsum("m,mtab->tab", weights, np.stack([r.covs for r, _, _ in members]))
-            + np.einsum("m,mta,mtb->tab", weights, spread, spread))
+    covs = (np.einsum("mt,mtab->tab", at, np.stack([r.covs for r, _, _ in members]))
+            + np.einsum("mt,mta,mtb->tab", at, spread, spread))
     return LfdResult(path, covs, members[0][0].selection,
                      [(c.n_states, c.reg_scale, c.threshold, float(w))
                       for (_, c, _), w in zip(members, weights)],
-                     [c.frames for _, c, _ in members])
+                     [c.frames for _, c, _ in members],
+                     [c.frame_weights for _, c, _ in members])
 
 
 def _generate(demos, new_frames, times, config: LfdConfig, select: bool,

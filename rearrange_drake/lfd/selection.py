@@ -84,16 +84,18 @@ def holdout_cases(demos, validation=(), max_holdouts: int = 6) -> list[tuple[lis
 
 
 def capacity_weights(errors: np.ndarray) -> np.ndarray:
-    """Weights (C,) from held-out errors (C, H): exp(-(mean_c - best) / se_best)."""
+    """Weights (C,) from held-out errors (C, H): exp(-(mean_c - best) / se_best); a
+    candidate whose errors are inf (ruled out) gets 0."""
     errors = np.asarray(errors, float)
     scores = errors.mean(axis=1)
     best = int(np.argmin(scores))
+    finite = np.isfinite(scores)
     if errors.shape[1] > 1:
         se = errors[best].std(ddof=1) / math.sqrt(errors.shape[1])
     else:
         se = 0.0
     se = max(se, 1e-9 * max(abs(scores[best]), 1e-12))
-    weights = np.exp(-(scores - scores[best]) / se)
+    weights = np.where(finite, np.exp(-(np.where(finite, scores, 0) - scores[best]) / se), 0.0)
     return weights / weights.sum()
 
 
@@ -106,10 +108,10 @@ def heaviest(weights: np.ndarray, max_members: int) -> list[tuple[int, float]]:
     return [(k, float(weights[k]) / total) for k in kept]
 
 
-def clearly_better(errors: np.ndarray, base: np.ndarray) -> bool:
-    """Whether held-out errors beat the base ones (same cases) by more than the standard
-    error of their paired differences."""
+def clearly_better(errors: np.ndarray, base: np.ndarray, sigmas: float = 1.0) -> bool:
+    """Whether held-out errors beat the base ones (same cases) by more than `sigmas`
+    standard errors of their paired differences."""
     d = np.asarray(errors, float) - np.asarray(base, float)
     if len(d) < 2:
         return False
-    return bool(d.mean() < -d.std(ddof=1) / math.sqrt(len(d)))
+    return bool(d.mean() < -sigmas * d.std(ddof=1) / math.sqrt(len(d)))

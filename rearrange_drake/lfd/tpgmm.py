@@ -100,9 +100,14 @@ def gmr(mixture: GaussianMixture, x_in: np.ndarray, in_idx, out_idx):
     return mean, cov
 
 
-def product_of_gaussians(means: np.ndarray, covs: np.ndarray):
-    """Product of P Gaussians (P, ..., D), (P, ..., D, D) -> normalised mean and covariance."""
+def product_of_gaussians(means: np.ndarray, covs: np.ndarray, weights=None):
+    """Product of P Gaussians (P, ..., D), (P, ..., D, D) -> normalised mean and covariance.
+    weights (P,): each Gaussian's precision is scaled by its weight (a frame's share in the
+    product; 1 each is the plain product, 0 leaves a frame out)."""
     precisions = np.linalg.inv(covs)
+    if weights is not None:  # (P,) or (P, ...) over the leading axes of means
+        w = np.asarray(weights, float)
+        precisions = precisions * w.reshape(w.shape + (1,) * (precisions.ndim - w.ndim))
     cov = np.linalg.inv(precisions.sum(axis=0))
     mean = np.einsum("...ab,...b->...a", cov,
                      np.einsum("p...ab,p...b->...a", precisions, means))
@@ -127,11 +132,12 @@ class TPGMM:
 
     def __init__(self, n_states: int = 12, reg: float = 1e-8, reg_init: float = 1e-4,
                  max_iter: int = 100, min_iter: int = 5, tol: float = 1e-5,
-                 init: str = "time", reg_scale: float = 0.0):
+                 init: str = "time", reg_scale: float = 0.0, frame_weights=None):
         if init not in ("time", "kmeans"):
             raise ValueError(f"init must be 'time' or 'kmeans', not {init!r}")
         self.n_states, self.reg, self.reg_init = n_states, reg, reg_init
         self.reg_scale = reg_scale
+        self.frame_weights = frame_weights  # (P,) precision weights in the product; None: 1
         self.max_iter, self.min_iter, self.tol, self.init = max_iter, min_iter, tol, init
         self.priors = self.means = self.covs = None  # (K,), (P, K, D), (P, K, D, D)
         self._ridge = None  # (P, D, D): the regularisation of the data being fitted
@@ -232,7 +238,7 @@ class TPGMM:
             raise ValueError(f"model has {self.means.shape[0]} frames, got {len(frames)}")
         world = [f.gaussian_to_world(self.means[p], self.covs[p]) for p, f in enumerate(frames)]
         mean, cov = product_of_gaussians(np.stack([w[0] for w in world]),
-                                         np.stack([w[1] for w in world]))
+                                         np.stack([w[1] for w in world]), self.frame_weights)
         return GaussianMixture(self.priors.copy(), mean, cov)
 
     def reproduce(self, frames, times) -> tuple[np.ndarray, np.ndarray]:
@@ -261,7 +267,7 @@ def label_moments(z: np.ndarray, labels: np.ndarray, k: int):
 
 
 def binned_paths(z: np.ndarray, frames, times, states, reg: float, reg_init: float,
-                 reg_scales) -> list[np.ndarray]:
+                 reg_scales, frame_weights=None) -> list[np.ndarray]:
     """For each state count k in `states`, the paths (R, T, d) of the time-binned TPGMMs (no
     EM) on data z (P, N, D), one per reg_scale, reproduced for `frames` at `times`:
     TPGMM(k, reg, reg_init, max_iter=0, reg_scale=r).fit_data(z) then .reproduce(frames,
@@ -276,6 +282,8 @@ def binned_paths(z: np.ndarray, frames, times, states, reg: float, reg_init: flo
     A = np.stack([f.A for f in frames])
     b = np.stack([f.b for f in frames])
     t = np.asarray(times, float)
+    weights = np.ones((1, n_frames)) if frame_weights is None else \
+        np.asarray(frame_weights, float).reshape(-1, n_frames)
     out = []
     for k in states:
         k = min(k, n)
@@ -292,11 +300,19 @@ def binned_paths(z: np.ndarray, frames, times, states, reg: float, reg_init: flo
         priors /= priors.sum()
         world_means = np.einsum("pab,pkb->pka", A, means) + b[:, None, :]
         world_covs = A[None, :, None] @ covs @ np.transpose(A, (0, 2, 1))[None, :, None]
-        precisions = np.linalg.inv(world_covs)
-        prod_covs = np.linalg.inv(precisions.sum(axis=1))  # (R, K, D, D)
-        prod_means = np.einsum("rkab,rkb->rka", prod_covs,
-                               np.einsum("rpkab,pkb->rka", precisions, world_means))
-        out.append(_gmr_on_time(priors, prod_means, prod_covs, t))
+        precisions = np.linalg.inv(world_covs)  # (R, P, K, D, D)
+        informed = np.einsum("rpkab,pkb->rpka", precisions, world_means)
+        if frame_weights is None:  # the plain product: sums over the frames
+            prod_covs = np.linalg.inv(precisions.sum(axis=1))[None]  # (1, R, K, D, D)
+            prod_means = np.einsum("wrkab,rkb->wrka", prod_covs, informed.sum(axis=1))
+        else:
+            prod_covs = np.linalg.inv(np.einsum("wp,rpkab->wrkab", weights, precisions))
+            prod_means = np.einsum("wrkab,wrkb->wrka", prod_covs,
+                                   np.einsum("wp,rpka->wrka", weights, informed))
+        paths = _gmr_on_time(priors, prod_means.reshape(-1, k, dim),
+                             prod_covs.reshape(-1, k, dim, dim), t)
+        paths = paths.reshape(len(weights), -1, *paths.shape[1:])
+        out.append(paths[0] if frame_weights is None else paths)
     return out
 
 
