@@ -131,11 +131,25 @@ def _matches(pose, xy) -> bool:
     return bool(pose) and math.hypot(pose[0] - xy[0], pose[1] - xy[1]) <= MOVE_MATCH
 
 
-def _is_move_of(record, obj: dict) -> bool:
-    """Whether a move record carried this object: it picked it up where the object stood at
-    the start, or put it down where the object ended."""
-    return _matches(record.pick, obj["initial"]["xyz_m"]) or \
-        _matches(record.place, obj["final"]["xyz_m"])
+def move_owners(records, objects) -> list:
+    """For each move record, in order, the name of the object it carried (None if none
+    matches): the object of its class standing nearest its pick, within MOVE_MATCH, where
+    the moves before it have put each object (a grasp that failed leaves its object where
+    it was), else one it put down where that object ended. Followed this way, an object's
+    later moves (on from a buffer spot, a correction) keep its name
+    (test_report: test_every_move_of_an_object_moved_through_a_buffer_keeps_its_name)."""
+    where = {o["name"]: o["initial"]["xyz_m"][:2] for o in objects}
+    owners = []
+    for r in records:
+        mine = [o for o in objects if o["class"] == r.label]
+        near = [(math.hypot(r.pick[0] - where[o["name"]][0], r.pick[1] - where[o["name"]][1]),
+                 o["name"]) for o in mine if _matches(r.pick, where[o["name"]])]
+        name = min(near)[1] if near else next(
+            (o["name"] for o in mine if _matches(r.place, o["final"]["xyz_m"])), None)
+        if name is not None and r.grasped is not False and len(r.place) == 3:
+            where[name] = r.place[:2]
+        owners.append(name)
+    return owners
 
 
 def object_records(objects, goal, execution, plan, last_observation, tolerance,
@@ -156,6 +170,7 @@ def object_records(objects, goal, execution, plan, last_observation, tolerance,
     # made from it.
     current = last_observation is not None and plan.plan_id == last_observation.capture_id
     unmovable = {k: why for k, _, why in plan.unmovable} if current else {}
+    owners = move_owners(execution.records, objects)
     rows = []
     for o, j, k in zip(objects, match, seen):
         period = catalogue[o["class"]].symmetry_period()
@@ -173,7 +188,7 @@ def object_records(objects, goal, execution, plan, last_observation, tolerance,
                        yaw_error_rad=_r(e_yaw),
                        within_tolerance=bool(e_pos <= tolerance.position_tolerance and
                                              e_yaw <= tolerance.yaw_tolerance))
-        mine = [r for r in execution.records if r.label == o["class"] and _is_move_of(r, o)]
+        mine = [r for r, name in zip(execution.records, owners) if name == o["name"]]
         row["moved_m"] = _r(math.hypot(final["xyz_m"][0] - o["initial"]["xyz_m"][0],
                                        final["xyz_m"][1] - o["initial"]["xyz_m"][1]))
         row["arms"] = sorted({r.arm for r in mine})
@@ -239,14 +254,14 @@ def _together(records) -> float:
 
 
 def move_records(records, objects) -> list[dict]:
-    """Every move, the object it carried named where a record of objects matches it."""
+    """Every move, the object it carried named (move_owners)."""
     out = []
-    for r in records:
-        names = [o["name"] for o in objects if o["class"] == r.label and _is_move_of(r, o)]
-        out.append({"round": r.round, "object": names[0] if names else None, "class": r.label,
+    for r, name in zip(records, move_owners(records, objects)):
+        out.append({"round": r.round, "object": name, "class": r.label,
                     "arm": r.arm, "buffer": r.buffer, "t_start_s": _r(r.t_start, 3),
                     "t_end_s": _r(r.t_end, 3), "waited_s": _r(r.waited, 3),
                     "grasped": r.grasped, "tracked": r.tracked,
+                    "grasp_slide_m": _r(r.grasp_slide),
                     "pick": pose2(r.pick[:2], r.pick[2]) if len(r.pick) == 3 else None,
                     "place": pose2(r.place[:2], r.place[2]) if len(r.place) == 3 else None})
     return out

@@ -152,6 +152,8 @@ class Move:
     # the neighbours standing there then; None: the class's default (motion.jaws)
     table_height: float | None = None  # m: the table top as observed; None: the nominal one
     neighbours: tuple = ()  # ((label, (x, y, yaw)), ...): the others where they stand then
+    grasp_slide: float = 0.0  # m the grasp point is slid along the object's x axis from the
+    # class's (motion.grasp.grasp_slides): where a neighbour stands in a finger's way
 
 
 @dc.dataclass(frozen=True)

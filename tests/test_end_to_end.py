@@ -10,7 +10,7 @@ import pytest
 from rearrange_drake.batch.runs import build_runs
 from rearrange_drake.bench.e2e import _summary, random_table, run_case
 from rearrange_drake.execution.state import MoveRecord
-from rearrange_drake.report import SCHEMA_PATH, _is_move_of
+from rearrange_drake.report import SCHEMA_PATH, move_owners
 from rearrange_drake.run import run_scenario
 from rearrange_drake.scenario import load_scenario, scenario_from_dict
 
@@ -108,12 +108,15 @@ outputs: {replay: false}
 def test_a_move_record_names_the_object_it_carried():
     record = MoveRecord(1, 0, "fork", "ur3", False, 0.0, 5.0, True, (), (0.10, 0.20, 0.0),
                         (-0.20, 0.00, 1.0))
-    picked = {"initial": {"xyz_m": [0.11, 0.21, 0.75]}, "final": {"xyz_m": [0.3, 0.3, 0.75]}}
-    placed = {"initial": {"xyz_m": [0.4, 0.4, 0.75]}, "final": {"xyz_m": [-0.19, 0.01, 0.75]}}
-    bystander = {"initial": {"xyz_m": [0.15, 0.20, 0.75]},
-                 "final": {"xyz_m": [0.15, 0.20, 0.75]}}
-    assert _is_move_of(record, picked) and _is_move_of(record, placed)
-    assert not _is_move_of(record, bystander)
+    fork = lambda name, initial, final: {"name": name, "class": "fork",
+                                         "initial": {"xyz_m": [*initial, 0.75]},
+                                         "final": {"xyz_m": [*final, 0.75]}}
+    picked = fork("picked", (0.11, 0.21), (0.3, 0.3))
+    placed = fork("placed", (0.4, 0.4), (-0.19, 0.01))
+    bystander = fork("bystander", (0.15, 0.20), (0.15, 0.20))
+    assert move_owners([record], [bystander, placed, picked]) == ["picked"]  # where it stood
+    assert move_owners([record], [bystander, placed]) == ["placed"]  # where it ended
+    assert move_owners([record], [bystander]) == [None]
 
 
 def test_contacts_no_move_explains_are_collisions():

@@ -85,11 +85,29 @@ def test_jaws_closed_on_nothing_after_the_lift_are_a_failed_grasp_and_a_retry(ex
     ex, _ = executor.step(ex, readings(ur3, plan=Plan((KNIFE_MOVE,), ex.capture)), ex.t_end + 0.1)
     t_lift = ex.busy[0].t_lift
     held, _ = executor.step(ex, readings(ur3, width=0.02), t_lift)  # holding the knife
-    assert held.records[0].grasped and held.busy[0].t_lift is None and not held.failed
+    assert held.records[0].grasped and held.busy[0].t_lift is None and held.retries == 0
     empty, commands = executor.step(ex, readings(ur3, width=EMPTY_GRASP / 2), t_lift)
-    assert empty.records[0].grasped is False and empty.failed and empty.retries == 1
+    assert empty.records[0].grasped is False and empty.retries == 1
     assert empty.busy[0].record is None and "ur3" in commands  # it backs off to park
     assert empty.parked == ("ur3",)
+
+
+def test_a_failed_grasp_drops_the_moves_that_depend_on_it_and_runs_the_rest(executor, ur3):
+    # After the knife: a fork set down 2 cm beside where the knife was to be picked (its
+    # fingers would land on the knife, wherever the failed grasp left it), a spoon put where
+    # that fork stood (it waits for the fork), and a far cup move that depends on neither.
+    fork = Move(1, "fork", "ur3", (0.25, -0.2, 0.0), (0.06, -0.14, 2.0), False)
+    spoon = Move(2, "spoon", "ur3", (0.2, -0.3, 0.0), (0.25, -0.2, 0.0), False)
+    cup = Move(3, "cup", "ur3", (-0.3, -0.2, 0.0), (-0.25, -0.1, 0.0), False)
+    ex = _waiting(executor, ur3)
+    plan = Plan((KNIFE_MOVE, fork, spoon, cup), ex.capture)
+    ex, _ = executor.step(ex, readings(ur3, plan=plan), ex.t_end + 0.1)
+    assert [m.label for m in ex.queue] == ["fork", "spoon", "cup"]
+    empty, _ = executor.step(ex, readings(ur3, width=EMPTY_GRASP / 2), ex.busy[0].t_lift)
+    assert [m.label for m in empty.queue] == ["cup"] and empty.phase is Phase.MOVE
+    # Once the arm has parked, the cup's move starts this round.
+    later, _ = executor.step(empty, readings(ur3), empty.busy[0].t_end + 0.01)
+    assert later.queue == () and [r.label for r in later.records] == ["knife", "cup"]
 
 
 def test_no_more_rounds_than_max_rounds(executor, ur3):

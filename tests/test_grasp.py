@@ -14,7 +14,9 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from rearrange_drake.models import TABLE_HEIGHT, load_catalogue
 from rearrange_drake.motion.arm_model import make_arm_model, solve_top_down
-from rearrange_drake.motion.grasp import closing_yaw, fingertip_height, grasp_point_xy
+from rearrange_drake.motion.grasp import (closing_yaw, fingertip_height, grasp_point_xy,
+                                          MAX_COM_OFFSET, centre_of_mass_x, grasp_slides,
+                                          grip_width)
 from rearrange_drake.robots import GRIPPER
 from rearrange_drake.scenario import scenario_from_dict
 from rearrange_drake.station import base_pose, make_station
@@ -36,9 +38,9 @@ def _waypoints(arm, start_xyz, end_xyz, yaw, q_seed, n=4):
     return qs
 
 
-def _one_object(robot, label, xy, yaw_deg):
+def _one_object(robot, label, xy, yaw_deg, slide=0.0):
     """A station with one arm and one object, the arm's control plant, the object's class and
-    yaw, its grasp point, a point 12 cm above it and IK there."""
+    yaw, its grasp point (slid `slide` along it), a point 12 cm above it and IK there."""
     scenario = scenario_from_dict({"robots": [robot],
                                    "objects": [{"label": label, "xy": xy, "yaw_deg": yaw_deg}]})
     station = make_station(scenario)
@@ -46,7 +48,7 @@ def _one_object(robot, label, xy, yaw_deg):
     arm = make_arm_model(spec.name, spec.kind, base_pose(spec))
     cls = load_catalogue()[label]
     yaw = np.radians(yaw_deg)
-    gxy = grasp_point_xy(cls, xy, yaw)
+    gxy = grasp_point_xy(cls, xy, yaw, slide)
     grasp = [gxy[0], gxy[1], TABLE_HEIGHT + fingertip_height(cls)]
     above = [gxy[0], gxy[1], grasp[2] + 0.12]
     q_above = solve_top_down(arm, above, closing_yaw(yaw), arm.home)
@@ -54,19 +56,26 @@ def _one_object(robot, label, xy, yaw_deg):
     return station, spec, arm, cls, yaw, grasp, above, q_above
 
 
-@pytest.mark.parametrize("robot,label,xy,yaw_deg", [
-    (UR3, "fork", [0.0, -0.12], 20.0),
-    (UR3, "cell phone", [0.10, -0.10], 90.0),
-    (TIAGO, "apple", [0.0, 0.12], 0.0),
-    (TIAGO, "remote", [-0.10, 0.10], 135.0),
-    (UR3, "spoon", [0.0, -0.12], 20.0),
-    (UR3, "knife", [0.05, -0.10], 60.0),
-    (TIAGO, "spoon", [-0.05, 0.10], 135.0),
+@pytest.mark.parametrize("robot,label,xy,yaw_deg,slide", [
+    (UR3, "fork", [0.0, -0.12], 20.0, 0.0),
+    (UR3, "cell phone", [0.10, -0.10], 90.0, 0.0),
+    (TIAGO, "apple", [0.0, 0.12], 0.0, 0.0),
+    (TIAGO, "remote", [-0.10, 0.10], 135.0, 0.0),
+    (UR3, "spoon", [0.0, -0.12], 20.0, 0.0),
+    (UR3, "knife", [0.05, -0.10], 60.0, 0.0),
+    (TIAGO, "spoon", [-0.05, 0.10], 135.0, 0.0),
+    # Grasps slid as far as they go (motion.grasp.grasp_slides: 2 cm off the centre of mass; 3
+    # cm off, the phone drags its far end on the table).
+    (UR3, "fork", [0.0, -0.12], 20.0, -0.01),
+    (UR3, "cell phone", [0.10, -0.10], 90.0, -0.02),
+    (TIAGO, "remote", [-0.10, 0.10], 135.0, 0.02),
 ], ids=["ur3-fork", "ur3-cell_phone", "tiago-apple", "tiago-remote", "ur3-spoon", "ur3-knife",
-        "tiago-spoon"])
+        "tiago-spoon", "ur3-fork-slid", "ur3-cell_phone-slid", "tiago-remote-slid"])
 @pytest.mark.slow
-def test_gripper_lifts_object_without_slip(robot, label, xy, yaw_deg):
-    station, spec, arm, cls, yaw, grasp, above, q_above = _one_object(robot, label, xy, yaw_deg)
+def test_gripper_lifts_object_without_slip(robot, label, xy, yaw_deg, slide):
+    station, spec, arm, cls, yaw, grasp, above, q_above = _one_object(robot, label, xy, yaw_deg,
+                                                                      slide)
+    assert slide in grasp_slides(cls)
     lifted = [grasp[0], grasp[1], grasp[2] + LIFT]
     down = _waypoints(arm, above, grasp, closing_yaw(yaw), q_above)
     up = _waypoints(arm, grasp, lifted, closing_yaw(yaw), down[-1])
@@ -113,7 +122,7 @@ def test_gripper_lifts_object_without_slip(robot, label, xy, yaw_deg):
         station.diagram.GetMyContextFromRoot(context))[0]
     assert z1 - z0 == pytest.approx(LIFT, abs=0.01), f"lifted {z1 - z0:.3f} m"
     assert slip < 0.002, f"slipped {slip * 1000:.1f} mm in the gripper"
-    assert jaw == pytest.approx(cls.grasp.width, abs=0.01)  # closed on the object, not empty
+    assert jaw == pytest.approx(grip_width(cls, slide), abs=0.01)  # closed on it, not empty
 
 
 @pytest.mark.parametrize("robot,label,xy,yaw_deg", [
@@ -125,7 +134,7 @@ def test_jaws_let_go_without_opening_past_the_release_width(robot, label, xy, ya
     """A move's jaw command (MoveSchedule.width_trajectory) closes on the object and lets go:
     the fingers must not fly past the release width (a neighbour may stand a few mm beyond it).
     With a jump in the command they went 3 mm past, to the full stroke."""
-    from rearrange_drake.motion.jaws import RELEASE_MARGIN
+    from rearrange_drake.motion.grasp import RELEASE_MARGIN
     from rearrange_drake.motion.schedule import JAW_MOVE_TIME, MoveSchedule
     station, spec, arm, cls, yaw, grasp, above, q_above = _one_object(robot, label, xy, yaw_deg)
     down = _waypoints(arm, above, grasp, closing_yaw(yaw), q_above)
@@ -173,3 +182,20 @@ def test_jaws_let_go_without_opening_past_the_release_width(robot, label, xy, ya
     assert edges[0][0] < touched[0][0] <= touched[-1][0] < edges[1][0] < t_end
     for edge in edges:
         assert np.hypot(edge[3] - xy[0], edge[4] - xy[1]) < 0.003
+
+
+def test_grasp_slides_keep_the_fingers_on_a_box_near_the_centre_of_mass():
+    catalogue = load_catalogue()
+    for label in ("cup", "apple", "orange"):  # no box to slide along
+        assert grasp_slides(catalogue[label]) == (0.0,)
+    phone = grasp_slides(catalogue["cell phone"])
+    assert phone == (0.0, 0.01, -0.01, 0.02, -0.02)  # nearest first, 2 cm at most
+    assert grip_width(catalogue["cell phone"], 0.02) == catalogue["cell phone"].grasp.width
+    for label, cls in catalogue.items():
+        com = centre_of_mass_x(cls)
+        limit = max(MAX_COM_OFFSET, abs(cls.grasp.xy[0] - com)) + 1e-9
+        assert all(abs(cls.grasp.xy[0] + s - com) <= limit for s in grasp_slides(cls)), label
+    # A knife's blade (4 mm) is too thin to pinch: never slid onto it.
+    knife = catalogue["knife"]
+    assert all(knife.grasp.xy[0] + s + GRIPPER.finger_size[0] / 2 <= -0.005
+               for s in grasp_slides(knife))

@@ -72,6 +72,57 @@ def test_a_swap_buffers_the_object_an_arm_can_carry_there():
     assert set(stuck.unmovable) == {"a", "b"} and not stuck.moves
 
 
+def test_a_cycle_buffers_the_object_the_gripper_can_come_down_on():
+    a = Item("a", BOX, (-0.1, 0.0, 0.0), (0.1, 0.0, 0.0))
+    b = Item("b", BOX, (0.1, 0.0, 0.0), (-0.1, 0.0, 0.0))
+    # A finger coming down on "a" lands on "b" while "b" stands where it is (a fork lying
+    # across the jaws' way to a phone): buffering "a" first would fail its grasp.
+    def grip_clear(name, frm, to, where):
+        return not (name == "a" and frm == a.start and where.get("b") == b.start)
+    assert names(plan_order([a, b], HALF))[0] == "a"  # without the check: the list's order
+    order = plan_order([a, b], HALF, grip_clear=grip_clear)
+    assert [(m.name, m.buffer) for m in order.moves] == [("b", True), ("a", False), ("b", False)]
+    assert not order.unmovable
+
+
+def test_a_neighbour_in_the_way_of_an_object_to_buffer_moves_first():
+    a = Item("a", BOX, (-0.1, 0.0, 0.0), (0.1, 0.0, 0.0))
+    b = Item("b", BOX, (0.1, 0.0, 0.0), (-0.1, 0.0, 0.0))
+    c = Item("c", BOX, (-0.1, 0.08, 0.0), (-0.1, 0.08, 0.0))  # tidy where it stands
+    # A cup (c) stands in the fingers' way down to "a", and "a" in the way down to "b": the
+    # swap needs a buffer, and neither can be picked as things stand.
+    def grip_clear(name, frm, to, where):
+        if name == "a":
+            return not (frm == a.start and where.get("c") == c.start)
+        if name == "b":
+            return not (frm == b.start and where.get("a") == a.start)
+        return True
+    order = plan_order([a, b, c], HALF, grip_clear=grip_clear)
+    moves = [(m.name, m.buffer) for m in order.moves]
+    assert moves[:2] == [("c", True), ("a", True)] and not order.unmovable
+    where = {i.name: i.start for i in (a, b, c)}
+    for m in order.moves:  # every pick with the way down clear
+        assert grip_clear(m.name, where[m.name], m.to, where), m
+        where[m.name] = m.to
+    assert where == {"a": a.goal, "b": b.goal, "c": c.goal}
+    # A neighbour the gripper cannot come down on itself (a fork lying against "c") is not
+    # moved out of the way first: its grasp would fail as well; "a" goes to its buffer as is.
+    def c_blocked_too(name, frm, to, where):
+        return grip_clear(name, frm, to, where) and not (name == "c" and frm == c.start)
+    order = plan_order([a, b, c], HALF, grip_clear=c_blocked_too)
+    assert [(m.name, m.buffer) for m in order.moves][0] == ("a", True)
+
+
+def test_only_an_object_on_anothers_goal_is_buffered():
+    a = Item("a", BOX, (-0.1, 0.0, 0.0), (0.1, 0.0, 0.0))
+    b = Item("b", (0.26, 0.05), (0.12, 0.0, 0.0), (-0.12, 0.0, 0.0))  # a and b swap places
+    c = Item("c", BOX, (-0.3, 0.2, 0.0), (0.25, 0.0, 0.0))  # its goal on b's far end
+    # "c" waits for "b", but stands on nobody's goal: moving it to a buffer frees nothing.
+    order = plan_order([c, a, b], HALF)
+    assert [m.name for m in order.moves if m.buffer] in (["a"], ["b"]) and not order.unmovable
+    assert [m.name for m in order.moves if m.name == "c"] == ["c"]  # straight to its goal
+
+
 def test_a_move_waits_rather_than_block_the_way_down_to_an_object_still_to_pick():
     cup = Item("cup", BOX, (0.3, 0.2, 0.0), (0.0, 0.08, 0.0))
     knife = Item("knife", BOX, (0.0, 0.0, 0.0), (-0.3, -0.2, 0.0))
@@ -185,6 +236,20 @@ def test_deferred_objects_move_last_where_the_order_allows():
     # Object 1 goes where object 0 stands: 0 must leave first, deferred or not.
     moves[1] = m(1, (0.0, 0.0), (-0.3, 0.0))
     assert [x.object_index for x in interleave_arms(moves, size, defer={0})] == [2, 0, 1]
+
+
+def test_interleaving_keeps_a_move_after_the_one_that_clears_its_way_down():
+    from rearrange_drake.planning.order import CLEARANCE, GRIP_REACH, interleave_arms
+    from rearrange_drake.scene import Move
+    size = lambda label: (0.10, 0.02)
+    m = lambda k, pick, place: Move(k, "fork", "ur3", (*pick, 0.0), (*place, 0.0), False)
+    # A knife 4 cm beside a fork (their footprints 2 cm apart) leaves first: the fork's
+    # fingers would land on it. Deferring the knife must not put the fork before it.
+    knife, fork = m(0, (0.0, 0.04), (-0.3, 0.2)), m(1, (0.0, 0.0), (0.3, 0.2))
+    assert CLEARANCE < 0.02 < GRIP_REACH
+    assert [x.object_index for x in interleave_arms([knife, fork], size, defer={0})] == [0, 1]
+    far = m(1, (0.0, 0.04 - 0.02 - GRIP_REACH - 0.01), (0.3, 0.2))  # beyond the gripper's reach
+    assert [x.object_index for x in interleave_arms([knife, far], size, defer={0})] == [1, 0]
 
 
 def test_work_regions_grow_by_the_margin_and_overlap_only_when_they_meet():

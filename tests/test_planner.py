@@ -8,7 +8,8 @@ import pytest
 from conftest import observed, scene
 from rearrange_drake.geometry import obb_corners, obbs_overlap
 from rearrange_drake.models import load_catalogue
-from rearrange_drake.motion.jaws import JAW_MARGIN, RELEASE_MARGIN
+from rearrange_drake.motion.grasp import RELEASE_MARGIN
+from rearrange_drake.motion.jaws import JAW_MARGIN
 from rearrange_drake.motion.reach import Reach
 from rearrange_drake.planning.planner import (_footprint, gripper_blocked, make_plan, palm_clear,
                                               pick_floor, regrasp_yaw)
@@ -151,6 +152,40 @@ def test_the_palm_coming_down_on_a_knife_must_clear_a_cup_not_a_fork():
     assert clear("k", knife, knife, {"k": knife, "f": fork})  # flat: the palm passes over it
     assert clear("k", knife, knife, {"k": knife, "c": (0.15, 0.15, 0.0)})  # farther off
 
+
+
+def test_a_grasp_slides_along_a_phone_whose_neighbour_blocks_a_finger(ur3):
+    """A fork lying end-on beside a phone, its end where a finger would come down: the phone
+    is grasped 1 cm further along, clear of it, and carried there to its goal."""
+    phone = observed(0, "cell phone", (0.1, -0.15), 0.0)
+    fork = observed(1, "fork", (0.08, -0.015), math.pi / 2)  # its end 5 mm off the phone's side
+    others = [("fork", (0.08, -0.015, math.pi / 2))]
+    assert gripper_blocked("cell phone", (0.1, -0.15, 0.0), others, pick_floor("cell phone"))
+    slots = [GoalSlot("cell phone", (-0.15, -0.2), 0.0),
+             GoalSlot("fork", (0.08, -0.015), math.pi / 2)]
+    obs, goal = scene([phone, fork], slots, [0, 1])
+    (move,) = make_plan(obs, goal, Reach([ur3])).moves
+    assert move.label == "cell phone" and move.grasp_slide == pytest.approx(0.01)
+    assert not gripper_blocked("cell phone", move.pick, others,
+                               pick_floor("cell phone", move.grasp_slide), move.grasp_slide)
+    assert move.place == (-0.15, -0.2, 0.0)
+
+
+def test_a_move_the_gripper_cannot_come_down_clear_for_is_found(ur3):
+    """A phone and a fork lying side by side, touching: whichever goes first, a finger comes
+    down on the other at every grasp slide (the grasp may fail). That move is found
+    (_blocked_grips: make_plan defers it) and goes after the others, here a spoon's."""
+    from rearrange_drake.planning.planner import _blocked_grips
+    phone = observed(0, "cell phone", (0.05, -0.15), 0.0)
+    fork = observed(1, "fork", (0.05, -0.1), 0.0)  # side against side
+    spoon = observed(2, "spoon", (-0.2, -0.1), 0.0)
+    slots = [GoalSlot("cell phone", (-0.12, -0.25), 0.0), GoalSlot("fork", (0.2, -0.25), 0.0),
+             GoalSlot("spoon", (-0.2, -0.18), 0.0)]
+    obs, goal = scene([phone, fork, spoon], slots, [0, 1, 2])
+    moves = make_plan(obs, goal, Reach([ur3])).moves
+    assert [m.label for m in moves] == ["spoon", "fork", "cell phone"]
+    assert _blocked_grips(moves, obs) == {1}  # the fork's fingers land on the phone; the
+    # phone's way down is clear once the fork has gone
 
 
 def test_fingers_that_would_land_on_a_neighbour_wait_for_it_or_have_it_moved_first(ur3):

@@ -128,6 +128,26 @@ def test_each_object_says_whether_it_is_within_tolerance_and_why_not():
     assert exit_status("max_rounds", [fork, tidy_knife, apple]) == EXIT_UNFINISHED
 
 
+def test_every_move_of_an_object_moved_through_a_buffer_keeps_its_name():
+    from rearrange_drake.report import move_records
+    # Two phones; phone_0 goes to a buffer spot, phone_1 takes its place, phone_0 goes on
+    # towards its goal (a grasp there failed once) and is corrected from 5 cm short of it:
+    # each move is named for the phone it carried.
+    objects = [{"name": "cell_phone_0", "class": "cell phone", "initial": _pose(0.1, 0.1, 0.0),
+                "final": _pose(-0.2, 0.1, 0.0)},
+               {"name": "cell_phone_1", "class": "cell phone", "initial": _pose(0.1, -0.1, 0.0),
+                "final": _pose(0.1, 0.1, 0.0)}]
+    record = lambda k, frm, to, grasped, buffer=False: MoveRecord(
+        1, k, "cell phone", "ur3", buffer, 0.0, 1.0, grasped, (), frm, to)
+    records = [record(0, (0.1, 0.1, 0.0), (0.3, 0.25, 0.0), True, buffer=True),
+               record(1, (0.1, -0.1, 0.0), (0.1, 0.1, 0.0), True),
+               record(0, (0.301, 0.249, 0.0), (-0.2, 0.1, 0.0), False),
+               record(0, (0.302, 0.25, 0.0), (-0.25, 0.1, 0.0), True),
+               record(0, (-0.249, 0.1, 0.0), (-0.2, 0.1, 0.0), True)]
+    names = [m["object"] for m in move_records(records, objects)]
+    assert names == ["cell_phone_0", "cell_phone_1"] + ["cell_phone_0"] * 3
+
+
 def test_a_robot_that_saw_an_object_tidy_is_told_apart_from_one_left_undone():
     objects, obs, goal, plan, ex = _three_objects()
     done = Execution(phase=Phase.DONE, round=2, records=ex.records)

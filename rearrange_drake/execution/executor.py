@@ -9,7 +9,8 @@ arms where it can); with two arms the next move starts while the other arm still
 their work regions (where the grippers go, grown by planning.order.WORKSPACE_MARGIN) do not
 overlap, otherwise they take turns; an idle arm in the way backs off to a park pose first.
 After each lift the jaws are checked: closed on nothing means the grasp failed; that arm lets
-go and parks, the others finish, and the next capture replans (a retry).
+go and parks, the moves that depend on it are dropped, the others run, and the next capture
+replans (a retry).
 
 Free space is crossed in joint space (to an IK solution seeded from where the arm is), so no
 Cartesian path runs through a singularity; every contact phase (descend, grasp, lift, carry
@@ -28,13 +29,17 @@ from rearrange_drake.execution.state import (EMPTY_GRASP, MAX_SETTLE, SETTLED_SP
                                              Busy, Execution, MoveRecord, Phase, Readings,
                                              constant_width, due_checkpoint, hold_pose,
                                              still_busy, still_coming, transit)
-from rearrange_drake.models import TABLE_HEIGHT
+from rearrange_drake.models import TABLE_HEIGHT, load_catalogue
 from rearrange_drake.motion.schedule import schedule_move
 from rearrange_drake.motion.transit import TRANSIT_HEIGHT, transit_waypoints
-from rearrange_drake.planning.order import regions_overlap, work_region
+from rearrange_drake.planning.order import independent_moves, regions_overlap, work_region
 from rearrange_drake.timing import StageTimer
 
 TRANSIT_Z = TABLE_HEIGHT + TRANSIT_HEIGHT
+
+
+def _footprint_size(label: str) -> tuple[float, float]:
+    return load_catalogue()[label].footprint()
 
 
 class Executor:
@@ -99,8 +104,7 @@ class Executor:
                               if not plan.unmovable else "nothing more can be moved")
         if ex.round >= self.max_rounds:
             return dc.replace(ex, phase=Phase.DONE, reason=f"max_rounds ({self.max_rounds}) spent")
-        ex = dc.replace(ex, phase=Phase.MOVE, round=ex.round + 1, queue=plan.moves, busy=(),
-                        failed=False)
+        ex = dc.replace(ex, phase=Phase.MOVE, round=ex.round + 1, queue=plan.moves, busy=())
         return self._step_moves(ex, r, t)
 
     def _step_moves(self, ex: Execution, r: Readings, t: float) -> Execution:
@@ -109,11 +113,11 @@ class Executor:
         ex = self._hold_back(ex, r, t)
         ex = self._check_grasps(ex, r, t)
         ex = dc.replace(ex, busy=still_busy(ex.busy, t))
-        if not ex.failed and ex.queue:
+        if ex.queue:
             with self.timer.stage("trajectories"):
                 ex = self._start_moves(ex, r, t)
-        if not ex.busy and (ex.failed or not ex.queue):
-            return self._park_all(dc.replace(ex, queue=()), r, t)
+        if not ex.busy and not ex.queue:
+            return self._park_all(ex, r, t)
         return ex
 
     # ------------------------------------------------------------ parking
@@ -124,7 +128,7 @@ class Executor:
             for name in self.arms:
                 ex, joint_end = self._park_arm(ex, name, r, t)
                 end = max(end, joint_end)
-        return dc.replace(ex, phase=Phase.PARK, t_end=end, busy=(), failed=False)
+        return dc.replace(ex, phase=Phase.PARK, t_end=end, busy=())
 
     def _park_arm(self, ex: Execution, arm: str, r: Readings, t: float):
         """The arm's command to a park pose, through the high waypoints; and its end time.
@@ -179,8 +183,10 @@ class Executor:
 
     def _check_grasps(self, ex: Execution, r: Readings, t: float) -> Execution:
         """After each lift: jaws closed on nothing mean the grasp failed. That arm lets go and
-        backs off to a park pose; the other arms finish their moves; the next capture replans
-        (a retry)."""
+        backs off to a park pose; the moves queued that depend on the failed one are dropped
+        (planning.order.independent_moves), the rest run, so that one object the fingers
+        cannot close on leaves the others' moves to go on; the next capture replans (a
+        retry)."""
         for k, b in enumerate(ex.busy):
             if b.t_lift is None or t < b.t_lift:
                 continue
@@ -193,7 +199,9 @@ class Executor:
                 with self.timer.stage("parking"):
                     ex, end = self._park_arm(ex, b.arm, r, t)
                 checked = Busy(b.arm, end, None, None, b.region)
-                ex = dc.replace(ex, failed=True, queue=(), retries=ex.retries + 1)
+                failed = records[b.record]
+                queue = independent_moves(ex.queue, failed, _footprint_size)
+                ex = dc.replace(ex, queue=queue, retries=ex.retries + 1)
             busy = list(ex.busy)
             busy[k] = checked
             ex = dc.replace(ex, busy=tuple(busy))
@@ -228,10 +236,14 @@ class Executor:
         model = self.arms[move.arm]
         q_now = r.arms[move.arm].q
         schedule = schedule_move(move, model, 0.0, q_now)
+        if schedule is None and move.grasp_slide:  # the planner checked the arm's reach at
+            move = dc.replace(move, grasp_slide=0.0)  # the class's grasp point, not slid
+            schedule = schedule_move(move, model, 0.0, q_now)
         if schedule is None:  # the planner's IK found it, this one does not: say so, skip it
-            # and the object's later moves this round (they start where this one would end)
+            # and the moves that depend on it this round (the object's later ones start where
+            # this one would end; others may go where it still stands)
             skipped = (ex.round, move.object_index, move.label, move.arm)
-            rest = tuple(m for m in ex.queue if m.object_index != move.object_index)
+            rest = independent_moves(ex.queue, move, _footprint_size)
             return dc.replace(ex, skipped=ex.skipped + (skipped,), queue=rest)
         joint, joint_end = transit(transit_waypoints(model, q_now, schedule.q_above, TRANSIT_Z),
                                    t, model.rated_speeds, model.rated_accelerations)
@@ -240,7 +252,8 @@ class Executor:
                              schedule.width_trajectory())
         record = MoveRecord(ex.round, move.object_index, move.label, move.arm, move.buffer,
                             t, schedule.end, None, tuple(map(tuple, schedule.path_xy)),
-                            tuple(move.pick), tuple(move.place), tracked=schedule.tracked)
+                            tuple(move.pick), tuple(move.place), tracked=schedule.tracked,
+                            grasp_slide=move.grasp_slide)
         region = work_region([*points, *schedule.path_xy])
         busy = Busy(move.arm, schedule.end, schedule.t_lift, len(ex.records), region, schedule)
         ex = ex.with_command(move.arm, command)

@@ -52,6 +52,7 @@ class MoveRecord:
     place: tuple = ()  # and where it was to go
     waited: float = 0.0  # s the move was held at its checkpoints for the arm to arrive
     tracked: bool = True  # its schedule is one differential IK follows (motion.schedule.tracks)
+    grasp_slide: float = 0.0  # m the grasp point was slid along the object (scene.Move)
 
 
 @dc.dataclass(frozen=True)
@@ -100,7 +101,6 @@ class Execution(SharedValue):
     queue: tuple = ()  # moves not yet started this round, in the plan's order
     busy: tuple = ()  # (Busy, ...): arms executing a move, or backing off, now
     parked: tuple = ()  # arms out of the way at a park pose
-    failed: bool = False  # a grasp failed this round: start nothing more, then look again
     commands: tuple = ()  # ((arm, ArmCommand), ...)
     records: tuple = ()
     retries: int = 0

@@ -18,7 +18,8 @@ from rearrange_drake.geometry import obb_corners, obbs_overlap, rotation_2d
 from rearrange_drake.lfd.table_paths import MIN_LFD_DISTANCE, lfd_path
 from rearrange_drake.models import TABLE_HEIGHT, load_catalogue
 from rearrange_drake.motion.arm_model import ik_branches, solve_ik, top_down_rotation
-from rearrange_drake.motion.grasp import fingertip_height, grasp_point_xy
+from rearrange_drake.motion.grasp import (RELEASE_MARGIN, fingertip_height, grasp_point_xy,
+                                          grip_width)
 from rearrange_drake.robots import GRIPPER
 
 APPROACH = 0.10  # m above the grasp, on the way down and up
@@ -28,9 +29,8 @@ TURN_LIFT = 0.03  # m: an object turned where it stands is lifted only this much
 # footprint is checked clear; a folded arm near its base may not reach CARRY there)
 JAW_MARGIN = 0.03  # m: around an object the jaws open only its grasp width plus this, so the
 # fingers do not come down on a neighbour a tidy layout placed a few centimetres away
-RELEASE_MARGIN = 0.012  # m: to let go the jaws open only this much wider than the object, so a
-# finger does not push the neighbour a tidy layout placed beside it ...
-MIN_RELEASE_MARGIN = 0.004  # ... and down to this beside a neighbour closer than that
+MIN_RELEASE_MARGIN = 0.004  # m: the jaws let go this much wider than the object, at the least,
+# beside a neighbour closer than RELEASE_MARGIN (motion.grasp)
 FINGER_CLEARANCE = 0.003  # m: a finger coming down keeps this far from a neighbour's footprint
 OPENING_STEP = 0.003  # m: openings tried from width + JAW_MARGIN down to width + RELEASE_MARGIN
 ARM_TABLE_CLEARANCE = 0.01  # m: the arm's links (not the gripper) stay this far above the top
@@ -74,10 +74,11 @@ class HeldBox:
         return RigidTransform(top_down_rotation(math.pi / 2 + flip), self.grasp_xyz).inverse()
 
 
-def held_box(label: str) -> HeldBox:
+def held_box(label: str, slide: float = 0.0) -> HeldBox:
     cls = load_catalogue()[label]
     lo, hi = cls.bounds()
-    return HeldBox(np.array(lo), np.array(hi), np.array([*cls.grasp.xy, fingertip_height(cls)]))
+    return HeldBox(np.array(lo), np.array(hi),
+                   np.array([cls.grasp.xy[0] + slide, cls.grasp.xy[1], fingertip_height(cls)]))
 
 
 def held_clearance(arm, q, X_WG: RigidTransform, held: HeldBox, flip: float) -> float:
@@ -158,22 +159,26 @@ class MoveGeometry:
     carry: float
 
 
-def move_geometry(label: str, pick, place, table_height: float | None = None) -> MoveGeometry:
+def move_geometry(label: str, pick, place, table_height: float | None = None,
+                  slide: float = 0.0) -> MoveGeometry:
     """Where a move of a `label` object from pick to place ((x, y, yaw) each) takes the
     fingertips, over a table top at table_height (None: the nominal TABLE_HEIGHT; the
-    observed one, where the world's table is not the nominal one)."""
+    observed one, where the world's table is not the nominal one), the grasp slid `slide`
+    along the object (motion.grasp.grasp_slides; the same at both ends: it is held there)."""
     cls = load_catalogue()[label]
-    pick_xy = grasp_point_xy(cls, pick[:2], pick[2])
-    place_xy = grasp_point_xy(cls, place[:2], place[2])
+    pick_xy = grasp_point_xy(cls, pick[:2], pick[2], slide)
+    place_xy = grasp_point_xy(cls, place[:2], place[2], slide)
     top = TABLE_HEIGHT if table_height is None else table_height
     return MoveGeometry(pick_xy, place_xy, top + fingertip_height(cls),
                         lfd_path(pick_xy, place_xy), carry_height(pick_xy, place_xy))
 
 
-def move_jaw_plans(label: str, pick, place, arm, q_seed, g: MoveGeometry, neighbours=()):
-    """jaw_plans for the move of geometry g (neighbours: see jaw_plans)."""
+def move_jaw_plans(label: str, pick, place, arm, q_seed, g: MoveGeometry, neighbours=(),
+                   slide: float = 0.0):
+    """jaw_plans for the move of geometry g (neighbours: see jaw_plans; slide: the grasp's,
+    as g was made with)."""
     return jaw_plans(pick[2], place[2], arm, [*g.pick_xy, g.z], [*g.place_xy, g.z], g.path,
-                     q_seed, APPROACH, g.carry, held_box(label), neighbours)
+                     q_seed, APPROACH, g.carry, held_box(label, slide), neighbours)
 
 
 def plan_move(label: str, pick, place, arm, q_seed) -> tuple[MoveGeometry, JawPlan | None]:
@@ -183,11 +188,12 @@ def plan_move(label: str, pick, place, arm, q_seed) -> tuple[MoveGeometry, JawPl
     return g, next(move_jaw_plans(label, pick, place, arm, q_seed, g), None)
 
 
-def finger_footprints(label: str, pose, opening: float) -> list:
+def finger_footprints(label: str, pose, opening: float, slide: float = 0.0) -> list:
     """Corners (4, 2) of the two fingers' footprints around a `label` object at pose
-    (x, y, yaw) with the jaws open to `opening`: they close along the object's y axis."""
+    (x, y, yaw) with the jaws open to `opening`, the grasp slid `slide` along the object:
+    they close along the object's y axis."""
     cls = load_catalogue()[label]
-    centre = grasp_point_xy(cls, pose[:2], pose[2])
+    centre = grasp_point_xy(cls, pose[:2], pose[2], slide)
     across = rotation_2d(pose[2]) @ [0.0, 1.0]
     offset = opening / 2 + GRIPPER.finger_size[1] / 2
     return [obb_corners(centre + side * offset * across, GRIPPER.finger_size[:2],
@@ -195,42 +201,45 @@ def finger_footprints(label: str, pose, opening: float) -> list:
             for side in (-1.0, 1.0)]
 
 
-def palm_footprint(label: str, pose) -> tuple[np.ndarray, float]:
+def palm_footprint(label: str, pose, slide: float = 0.0) -> tuple[np.ndarray, float]:
     """Corners (4, 2) of the gripper palm's footprint over a `label` object at pose (x, y, yaw)
-    as it grasps it, and the height (above the table) of the palm's underside then."""
+    as it grasps it (slid `slide` along it), and the height (above the table) of the palm's
+    underside then."""
     cls = load_catalogue()[label]
-    centre = grasp_point_xy(cls, pose[:2], pose[2])
+    centre = grasp_point_xy(cls, pose[:2], pose[2], slide)
     return (obb_corners(centre, GRIPPER.palm_size[:2], pose[2]),
             fingertip_height(cls) + GRIPPER.palm_above_fingertips)
 
 
-def jaw_opening(label: str, pose, others=()) -> float:
+def jaw_opening(label: str, pose, others=(), slide: float = 0.0) -> float:
     """How wide the jaws open to pick a `label` object at pose (x, y, yaw): its grasp width
     plus JAW_MARGIN (at most the gripper's stroke), narrowed where a finger coming down would
     land within FINGER_CLEARANCE of a neighbour (others: footprint corners), but never below the
     width plus RELEASE_MARGIN (a tidy layout puts cutlery a few centimetres apart). Bounded by
     the openings tried."""
-    width = load_catalogue()[label].grasp.width
+    width = grip_width(load_catalogue()[label], slide)
     widest = min(GRIPPER.stroke, width + JAW_MARGIN)
-    return _widest_clear_opening(label, pose, others, widest, min(widest, width + RELEASE_MARGIN))
+    return _widest_clear_opening(label, pose, others, widest, min(widest, width + RELEASE_MARGIN),
+                                 slide)
 
 
-def release_opening(label: str, pose, others=()) -> float:
+def release_opening(label: str, pose, others=(), slide: float = 0.0) -> float:
     """How wide the jaws open to let go of a `label` object set down at pose (x, y, yaw): its
     grasp width plus RELEASE_MARGIN, narrowed (down to MIN_RELEASE_MARGIN) where an opening
     finger would come within FINGER_CLEARANCE of a neighbour (others: footprint corners), as
     at the pick (test_motion: test_the_jaws_let_go_narrower_beside_a_neighbour)."""
-    width = load_catalogue()[label].grasp.width
+    width = grip_width(load_catalogue()[label], slide)
     return _widest_clear_opening(label, pose, others, width + RELEASE_MARGIN,
-                                 width + MIN_RELEASE_MARGIN)
+                                 width + MIN_RELEASE_MARGIN, slide)
 
 
-def _widest_clear_opening(label: str, pose, others, widest: float, narrowest: float) -> float:
+def _widest_clear_opening(label: str, pose, others, widest: float, narrowest: float,
+                          slide: float = 0.0) -> float:
     """The widest opening from widest down to narrowest, OPENING_STEP apart, whose fingers keep
     FINGER_CLEARANCE from every footprint of others; narrowest where none does."""
     steps = max(0, math.floor((widest - narrowest) / OPENING_STEP + 1e-9))
     for opening in [widest - k * OPENING_STEP for k in range(steps + 1)]:
-        fingers = finger_footprints(label, pose, opening)
+        fingers = finger_footprints(label, pose, opening, slide)
         if not any(obbs_overlap(f, c, FINGER_CLEARANCE) for f in fingers for c in others):
             return opening
     return narrowest

@@ -11,7 +11,8 @@ from pydrake.trajectories import PiecewisePolynomial, PiecewisePose
 
 from rearrange_drake.models import load_catalogue
 from rearrange_drake.motion.arm_model import DIFF_IK_PERIOD, diff_ik_parameters, top_down_rotation
-from rearrange_drake.motion.jaws import (APPROACH, LINK_CLEARANCE, RELEASE_MARGIN, SEGMENTS,
+from rearrange_drake.motion.grasp import RELEASE_MARGIN, grip_width
+from rearrange_drake.motion.jaws import (APPROACH, LINK_CLEARANCE, SEGMENTS,
                                          JawPlan, MoveGeometry, arc_fraction, jaw_opening,
                                          move_geometry, move_jaw_plans)
 
@@ -138,9 +139,10 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
     none followed, the first plan at the slowest pace, marked untracked. Plans that keep the
     arm's links LINK_CLEARANCE off the move's neighbours go before all others, whatever their
     pace (test_motion: test_a_move_keeps_the_arms_links_off_its_neighbours)."""
-    g = move_geometry(move.label, move.pick, move.place, move.table_height)
+    g = move_geometry(move.label, move.pick, move.place, move.table_height, move.grasp_slide)
     plans = list(itertools.islice(move_jaw_plans(move.label, move.pick, move.place, arm,
-                                                 q_seed, g, move.neighbours), MAX_ROLLOUTS))
+                                                 q_seed, g, move.neighbours, move.grasp_slide),
+                                  MAX_ROLLOUTS))
     # Those that keep the arm's links off the neighbours first (else the one that comes
     # least close), then the soonest done: getting there from q_seed (a jaw direction half a
     # turn of the wrist away costs a second or two) plus the move itself at full pace.
@@ -253,8 +255,9 @@ def _schedule(move, g: MoveGeometry, jaws: JawPlan, t0: float, pace: float = 1.0
     retreat = up(place_xy, APPROACH, r_place)
     _straight(keys, times, retreat, max(_duration(place, retreat, pace),
                                         pace * _joint_time(arm, jaws, "retreat")))
-    width = load_catalogue()[move.label].grasp.width
-    opening = move.opening if move.opening is not None else jaw_opening(move.label, move.pick)
+    width = grip_width(load_catalogue()[move.label], move.grasp_slide)
+    opening = (move.opening if move.opening is not None else
+               jaw_opening(move.label, move.pick, slide=move.grasp_slide))
     release = min(opening, width + RELEASE_MARGIN if move.release is None else move.release)
     widths = ([t0, t_close, t_open], [opening, 0.0, release])
     return MoveSchedule(times, keys, *widths, np.array(path), t_lift, jaws.q_above)

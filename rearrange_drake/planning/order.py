@@ -145,10 +145,27 @@ class _Table:
         return progress
 
     def buffer_one(self, todo: list) -> bool:
-        """Moves one blocked, not yet buffered object to a buffer spot (find_buffer), if any
-        has one; whether it did."""
-        free = {n for n in todo if not self._blocked(n)}
-        for name in [n for n in todo if n not in self.buffered and n not in free]:
+        """Moves one blocked, not yet buffered object that stands on another's goal to a buffer
+        spot (find_buffer), if any has one; whether it did. Those the gripper comes down on clear of the others go
+        first: the fingers of one whose way down a neighbour blocks land on that neighbour
+        and close on nothing, round after round, where buffering the neighbour frees both
+        (test_order: test_a_cycle_buffers_the_object_the_gripper_can_come_down_on). Where
+        only such a one is left, a neighbour in its way is moved out of it first, if the
+        gripper can come down on that one (_clear_way)."""
+        blocking = {n: self._blocked(n) for n in todo}
+        blockers = {b for names in blocking.values() for b in names}
+        free = {n for n in todo if not blocking[n]}
+        # Only an object that stands on another's goal: buffering one that blocks nothing
+        # frees nothing (test_order: test_only_an_object_on_anothers_goal_is_buffered).
+        blocked = [n for n in todo
+                   if n not in self.buffered and n not in free and n in blockers]
+        where = self.where
+        clear = {n: self.grip_clear(n, where[n], where[n], where) for n in blocked}
+        blocked.sort(key=lambda n: not clear[n])  # stable
+        for name in blocked:
+            if not clear[name] and self._clear_way(name, todo, free, own_grip=True,
+                                                   to=where[name]):
+                return True  # a neighbour in its way moved first; it is buffered later
             spot = find_buffer(self.by_name[name], self.where, self.goals, self.sizes,
                                self.table_half, self.reachable, self.carriable)
             if spot is not None:
@@ -168,8 +185,26 @@ class _Table:
         if not free:
             return False
         name = free[0]
-        at, goal = self.where[name], self.goals[name]
-        for other in self._in_the_way(name):
+        if not self._clear_way(name, todo, set(free)):
+            self._commit(name, self.goals[name], False)
+            todo.remove(name)
+        return True
+
+    def _clear_way(self, name: str, todo: list, free, own_grip: bool = False,
+                   to=None) -> bool:
+        """Moves one neighbour in the gripper's way to `name` (at its pick, or where it goes:
+        `to`, its goal by default) out of it: to its own goal if that is free (in `free`) and
+        clears the way, else to a buffer spot that does (it comes back to its goal later;
+        each object is buffered once). With own_grip, only a neighbour the gripper itself
+        can come down on clear of the others (the cup beside a pair of scissors, not a fork
+        lying along a phone that lies along it: test_order:
+        test_a_neighbour_in_the_way_of_an_object_to_buffer_moves_first). Whether one moved."""
+        at = self.where[name]
+        goal = self.goals[name] if to is None else to
+        for other in self._in_the_way(name, goal):
+            if own_grip and not self.grip_clear(other, self.where[other], self.where[other],
+                                                self.where):
+                continue
             if other in free and self.grip_clear(name, at, goal,
                                                  {**self.where, other: self.goals[other]}):
                 self._commit(other, self.goals[other], False)  # it had to move anyway
@@ -185,14 +220,12 @@ class _Table:
                 if other not in todo:
                     todo.append(other)  # back to where it belongs, later
                 return True
-        self._commit(name, self.goals[name], False)
-        todo.remove(name)
-        return True
+        return False
 
-    def _in_the_way(self, name: str) -> list[str]:
+    def _in_the_way(self, name: str, goal) -> list[str]:
         """The objects whose place alone keeps the gripper's way down to `name` unclear, at
-        its pick or its goal (bounded: one check per object)."""
-        at, goal = self.where[name], self.goals[name]
+        its pick or at `goal` (bounded: one check per object)."""
+        at = self.where[name]
         return [o for o, pose in self.where.items() if o != name and
                 not self.grip_clear(name, at, goal, {name: at, o: pose})]
 
@@ -253,19 +286,24 @@ def regions_overlap(a: tuple, b: tuple) -> bool:
     return a[0] <= b[2] and b[0] <= a[2] and a[1] <= b[3] and b[1] <= a[3]
 
 
+GRIP_REACH = 0.06  # m beyond an object's footprint the gripper coming down on it reaches (the
+# palm, 12.5 cm along the jaws, 5.25 cm past a 2 cm fork; the open fingers less): moves whose
+# ends lie closer keep the order's sequence, which waited for one to clear the other's way
+# (test_order: test_interleaving_keeps_a_move_after_the_one_that_clears_its_way_down)
+
+
 def interleave_arms(moves, size_of, defer=frozenset()) -> list:
     """The moves reordered so that consecutive ones belong to different arms working apart
     (they can then run at the same time), and the moves of objects in `defer` (object indices:
     riskier moves, e.g. turned where they stand first) come as late as possible, wherever the
     order allows: a move stays after every earlier move it depends on (the same object, or
-    footprints at either end that meet). Greedy and bounded: each step commits one move."""
+    footprints at either end within GRIP_REACH). Greedy and bounded: each step commits one
+    move."""
     moves = list(moves)
-    ends = [[_corners(size_of(m.label), p) for p in (m.pick, m.place)] for m in moves]
+    ends = [_ends(m, size_of) for m in moves]
 
     def dependent(i, j) -> bool:
-        if moves[i].object_index == moves[j].object_index:
-            return True
-        return any(obbs_overlap(a, b, CLEARANCE) for a in ends[i] for b in ends[j])
+        return _depends(moves[i], ends[i], moves[j], ends[j])
 
     after = {j: [i for i in range(j) if dependent(i, j)] for j in range(len(moves))}
     regions = [work_region([m.pick, m.place]) for m in moves]
@@ -280,3 +318,32 @@ def interleave_arms(moves, size_of, defer=frozenset()) -> list:
         out.append(chosen)
         remaining.remove(chosen)
     return [moves[k] for k in out]
+
+
+def _ends(move, size_of) -> list:
+    """The footprint corners of a move's object at its pick and at its place."""
+    return [_corners(size_of(move.label), p) for p in (move.pick, move.place)]
+
+
+def _depends(a, a_ends, b, b_ends) -> bool:
+    """Whether two moves must keep their order: the same object, or footprints at either end
+    within GRIP_REACH of each other."""
+    return a.object_index == b.object_index or any(
+        obbs_overlap(x, y, GRIP_REACH) for x in a_ends for y in b_ends)
+
+
+def independent_moves(queue, failed, size_of) -> tuple:
+    """The moves of `queue` (in order) that depend neither on the move `failed` (a grasp that
+    closed on nothing: its object may stand anywhere near its pick) nor on a queued move that
+    does, transitively: what may still run this round
+    (test_execution: test_a_failed_grasp_drops_the_moves_that_depend_on_it_and_runs_the_rest).
+    """
+    dropped = [(failed, _ends(failed, size_of))]
+    kept = []
+    for move in queue:
+        ends = _ends(move, size_of)
+        if any(_depends(d, d_ends, move, ends) for d, d_ends in dropped):
+            dropped.append((move, ends))
+        else:
+            kept.append(move)
+    return tuple(kept)

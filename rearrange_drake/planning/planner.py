@@ -12,8 +12,9 @@ import numpy as np
 
 from rearrange_drake.geometry import obb_corners, obbs_overlap, yaw_error
 from rearrange_drake.models import TABLE_SIZE, load_catalogue
-from rearrange_drake.motion.jaws import (RELEASE_MARGIN, finger_footprints, jaw_opening,
-                                         palm_footprint, release_opening)
+from rearrange_drake.motion.grasp import RELEASE_MARGIN, grasp_slides, grip_width
+from rearrange_drake.motion.jaws import (finger_footprints, jaw_opening, palm_footprint,
+                                         release_opening)
 from rearrange_drake.motion.reach import Reach
 from rearrange_drake.planning.order import Item, interleave_arms, plan_order
 from rearrange_drake.scene import Move, Plan, Tolerance
@@ -38,8 +39,14 @@ def make_plan(observation, goal, reach: Reach, tol: Tolerance = Tolerance()) -> 
     movable, turned, cannot = _movable(items, labels, reach)
     moves, stuck, order_unmovable = _ordered_moves(items, movable, labels, turned, reach, tol)
     catalogue = load_catalogue()
+    # Moves turned where they stand first (two legs) and moves whose gripper cannot come down
+    # clear of a neighbour at any grasp slide (a fork lying along a phone: the grasp may fail,
+    # and the moves that depend on it with it) go last, where the order allows; found on the
+    # order before it is interleaved, an approximation of where the others stand then
+    # (test_planner: test_a_move_the_gripper_cannot_come_down_clear_for_is_found).
+    risky = {int(name) for name in turned} | _blocked_grips(moves, observation)
     moves = interleave_arms(moves, lambda label: catalogue[label].footprint(),
-                            defer=frozenset(int(name) for name in turned))  # two legs: last
+                            defer=frozenset(risky))
     moves = _with_openings(moves, observation)
     if math.isfinite(observation.table_height):  # grasps and set-downs where the table is
         moves = [dc.replace(m, table_height=float(observation.table_height)) for m in moves]
@@ -136,15 +143,26 @@ def palm_clear(labels: dict):
     at the set-down (test_planner: test_fingers_that_would_land_on_a_neighbour_wait_...)."""
     def clear(name, frm, to, where) -> bool:
         others = [(labels[other], at) for other, at in where.items() if other != name]
-        label = labels[name]
-        return not (gripper_blocked(label, frm, others, pick_floor(label)) or
-                    gripper_blocked(label, to, others, load_catalogue()[label].grasp.width))
+        return grip_slide(labels[name], frm, to, others, others) is not None
     return clear
+
+
+def grip_slide(label: str, pick, place, at_pick, at_place) -> float | None:
+    """The grasp slide (motion.grasp.grasp_slides, 0 first) at which the gripper comes down on
+    a `label` object at pick clear of at_pick ((label, pose) pairs), its jaws as narrow as they
+    open there, and sets it down at place clear of at_place, closed on it; None if at none."""
+    cls = load_catalogue()[label]
+    for slide in grasp_slides(cls):
+        if not (gripper_blocked(label, pick, at_pick, pick_floor(label, slide), slide) or
+                gripper_blocked(label, place, at_place, grip_width(cls, slide), slide)):
+            return slide
+    return None
 
 
 def palm_fits(moves, standing=()) -> bool:
     """Whether a goal layout leaves the gripper room at every place: moves (label, pick,
-    place), each place clear, as palm_clear sees it, of the others' places and of the
+    place), each place clear, as palm_clear sees it at the class's own grasp point (no
+    slide: imagination prefers layouts that need none), of the others' places and of the
     objects `standing` where they are ((label, pose) pairs: those the goal leaves alone). A
     layout that puts a cup beside where a fork is set down would have the palm land on the
     cup, whatever the order (imagination prefers layouts that fit)."""
@@ -155,26 +173,28 @@ def palm_fits(moves, standing=()) -> bool:
                    for k, (label, place) in enumerate(places))
 
 
-def pick_floor(label: str) -> float:
-    """The narrowest the jaws open to pick a `label` object (motion.jaws.jaw_opening's)."""
-    return load_catalogue()[label].grasp.width + RELEASE_MARGIN
+def pick_floor(label: str, slide: float = 0.0) -> float:
+    """The narrowest the jaws open to pick a `label` object, the grasp slid `slide` along it
+    (motion.jaws.jaw_opening's)."""
+    return grip_width(load_catalogue()[label], slide) + RELEASE_MARGIN
 
 
-def gripper_blocked(label: str, pose, others, opening: float) -> bool:
+def gripper_blocked(label: str, pose, others, opening: float, slide: float = 0.0) -> bool:
     """Whether the gripper, coming down on a `label` object at pose (x, y, yaw) with its jaws
-    `opening` apart, meets one of others ((label, pose) pairs): the palm's footprint overlaps
-    one taller than its underside (less PALM_MARGIN), or a finger's overlaps a footprint."""
-    return palm_blocked(label, pose, others) or any(
+    `opening` apart (the grasp slid `slide` along it), meets one of others ((label, pose)
+    pairs): the palm's footprint overlaps one taller than its underside (less PALM_MARGIN),
+    or a finger's overlaps a footprint."""
+    return palm_blocked(label, pose, others, slide) or any(
         obbs_overlap(finger, _footprint(other, at), 0.0)
-        for finger in finger_footprints(label, pose, opening) for other, at in others)
+        for finger in finger_footprints(label, pose, opening, slide) for other, at in others)
 
 
-def palm_blocked(label: str, pose, others) -> bool:
-    """Whether the palm, coming down on a `label` object at pose (x, y, yaw), meets one of
-    others ((label, pose) pairs): its footprint overlaps one taller than the palm's underside
-    (less PALM_MARGIN)."""
+def palm_blocked(label: str, pose, others, slide: float = 0.0) -> bool:
+    """Whether the palm, coming down on a `label` object at pose (x, y, yaw) (the grasp slid
+    `slide` along it), meets one of others ((label, pose) pairs): its footprint overlaps one
+    taller than the palm's underside (less PALM_MARGIN)."""
     catalogue = load_catalogue()
-    palm, underside = palm_footprint(label, pose)
+    palm, underside = palm_footprint(label, pose, slide)
     return any(catalogue[other].height() > underside - PALM_MARGIN
                and obbs_overlap(palm, _footprint(other, at), 0.0) for other, at in others)
 
@@ -200,22 +220,37 @@ def _with_arms(order_moves, labels, by_name, turned, reach) -> tuple[list, tuple
 
 
 def _with_openings(moves, observation) -> list:
-    """Each move's jaw openings, narrowed beside the objects standing around its pick when it
-    starts and around its place when it lets go, and those objects (Move.neighbours: the arm
-    keeps its links off them where it can), where the moves before it, in order, have put
-    them."""
+    """Each move's grasp slide (grip_slide: 0 where the fingers' way down is clear or no
+    slide clears it) and jaw openings, narrowed beside the objects standing around its pick
+    when it starts and around its place when it lets go, and those objects (Move.neighbours:
+    the arm keeps its links off them where it can)."""
+    out = []
+    for move, standing in _replayed(moves, observation):
+        others = [_footprint(label, pose) for label, pose in standing]
+        slide = grip_slide(move.label, move.pick, move.place, standing, standing) or 0.0
+        out.append(dc.replace(move, grasp_slide=slide,
+                              opening=jaw_opening(move.label, move.pick, others, slide),
+                              release=release_opening(move.label, move.place, others, slide),
+                              neighbours=tuple(standing)))
+    return out
+
+
+def _blocked_grips(moves, observation) -> set:
+    """The objects (indices) one of whose moves finds the gripper's way down blocked at every
+    grasp slide (grip_slide None)."""
+    return {move.object_index for move, standing in _replayed(moves, observation)
+            if grip_slide(move.label, move.pick, move.place, standing, standing) is None}
+
+
+def _replayed(moves, observation):
+    """(move, the others standing as (label, pose) pairs) for each move in turn, where the
+    observation and the moves before it, in order, have put them."""
     where = {k: (o.xy[0], o.xy[1], o.yaw) for k, o in enumerate(observation.objects)}
     labels = [o.label for o in observation.objects]
-    out = []
     for move in moves:
-        others = [_footprint(labels[k], pose) for k, pose in where.items()
-                  if k != move.object_index]
-        out.append(dc.replace(move, opening=jaw_opening(move.label, move.pick, others),
-                              release=release_opening(move.label, move.place, others),
-                              neighbours=tuple((labels[k], tuple(pose)) for k, pose in
-                                               where.items() if k != move.object_index)))
+        yield move, [(labels[k], tuple(pose)) for k, pose in where.items()
+                     if k != move.object_index]
         where[move.object_index] = move.place
-    return out
 
 
 REGRASP_YAWS = 7  # yaws tried for turning an object where it stands before carrying it
