@@ -48,6 +48,22 @@ def test_move_schedule_shape(ur3):
     assert math.remainder(turn - (math.pi / 2 - 2.0), 2 * math.pi) == pytest.approx(0, abs=1e-6)
 
 
+def test_a_slid_grasp_holds_the_object_at_the_slid_point_all_the_way(ur3):
+    from rearrange_drake.motion.grasp import grasp_point_xy
+    knife = load_catalogue()["knife"]
+    s = schedule_move(dc.replace(KNIFE_MOVE, grasp_slide=-0.01), ur3, 0.0, ur3.home)
+    pick, place = KNIFE_MOVE.pick, KNIFE_MOVE.place
+    np.testing.assert_allclose(s.poses[0].translation()[:2],
+                               grasp_point_xy(knife, pick[:2], pick[2], -0.01), atol=1e-9)
+    np.testing.assert_allclose(s.poses[-1].translation()[:2],
+                               grasp_point_xy(knife, place[:2], place[2], -0.01), atol=1e-9)
+    # 1 cm along the knife from where the unslid grasp comes down, at both ends.
+    plain = schedule_move(KNIFE_MOVE, ur3, 0.0, ur3.home)
+    for k in (0, -1):
+        assert np.linalg.norm(s.poses[k].translation()[:2] -
+                              plain.poses[k].translation()[:2]) == pytest.approx(0.01)
+
+
 def test_shifted_schedule_keeps_its_shape(ur3):
     s = schedule_move(KNIFE_MOVE, ur3, 0.0, ur3.home)
     later = s.shifted(3.5)
@@ -173,12 +189,16 @@ def _integrator_lag(arm, s):
     return worst, worst_angle
 
 
-def test_a_move_differential_ik_cannot_follow_is_slowed_or_replaced_until_it_can(tiago):
+def test_a_move_differential_ik_cannot_follow_is_slowed_or_replaced_until_it_can(tiago,
+                                                                                  monkeypatch):
     """TIAGo turning a cup where it stands, from a branch with its wrist roll near its limit.
     The IK chain of every jaw plan now runs on to the retreat (the plan that drove the wrist
     roll into its limit there is no longer offered); at full pace differential IK still lags
     the one left, and schedule_move slows it until the rollout (motion.schedule.tracks)
-    follows it. The rollout agrees with Drake's integrator on both."""
+    follows it. The rollout agrees with Drake's integrator on both. (Timed for half the
+    rated joint speeds, where full pace lags on this move; the mechanism, not the share.)"""
+    import rearrange_drake.motion.schedule as schedule
+    monkeypatch.setattr(schedule, "JOINT_SPEED_SHARE", 0.5)
     move = Move(0, "cup", "tiago", (-0.3, 0.25, 1.049), (-0.2997, 0.2496, 6.2792), False)
     q_near_limit = np.array([0.285, 0.087, 1.021, -0.969, 2.169, 0.898, -0.76, 2.024])
     g = move_geometry(move.label, move.pick, move.place)

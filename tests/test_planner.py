@@ -29,6 +29,17 @@ def test_plan_orders_assigns_and_skips_tidy_objects(ur3):
     assert plan.moves[0].place == (-0.05, -0.18, math.pi / 2) and not plan.unmovable
 
 
+def test_a_symmetric_object_is_turned_no_more_than_its_symmetry_asks(ur3):
+    objects = [observed(0, "cell phone", (-0.15, -0.15), 0.2),
+               observed(1, "fork", (0.12, -0.12), 0.2)]
+    slots = [GoalSlot("cell phone", (-0.1, -0.25), 0.2 + math.pi - 0.3),  # a 180 deg class
+             GoalSlot("fork", (0.15, -0.25), 0.2 + math.pi - 0.3)]  # the fork has none
+    obs, goal = scene(objects, slots, [0, 1])
+    phone, fork = make_plan(obs, goal, Reach([ur3])).moves
+    assert phone.place[2] == pytest.approx(0.2 - 0.3)  # the same look, a 0.3 rad turn
+    assert fork.place[2] == pytest.approx(0.2 + math.pi - 0.3)
+
+
 def test_goal_out_of_reach_is_reported_and_the_rest_planned(ur3):
     objects = [observed(0, "fork", (-0.15, -0.15), 0.5), observed(1, "knife", (0.06, -0.12), 2.0)]
     slots = [GoalSlot("fork", (0.45, 0.30), 0.0), GoalSlot("knife", (0.0, -0.18), math.pi / 2)]
@@ -186,6 +197,15 @@ def test_a_move_the_gripper_cannot_come_down_clear_for_is_found(ur3):
     assert [m.label for m in moves] == ["spoon", "fork", "cell phone"]
     assert _blocked_grips(moves, obs) == {1}  # the fork's fingers land on the phone; the
     # phone's way down is clear once the fork has gone
+
+
+def test_fingers_pass_over_a_neighbour_lower_than_the_fingertips():
+    cup = (0.0, -0.2, 0.0)  # grasped 6 cm up: the fingertips come down to 4 cm
+    beside = lambda label: [(label, (0.0, -0.2 + 0.035 + 0.012, 0.0))]  # where a finger lands
+    assert not gripper_blocked("cup", cup, beside("fork"), pick_floor("cup"))  # 1.2 cm high
+    assert gripper_blocked("cup", cup, beside("apple"), pick_floor("cup"))  # 8 cm high
+    assert gripper_blocked("knife", (0.0, -0.2, 0.0), [("fork", (0.0, -0.176, 0.0))],
+                           pick_floor("knife"))  # flat beside flat: the finger lands on it
 
 
 def test_fingers_that_would_land_on_a_neighbour_wait_for_it_or_have_it_moved_first(ur3):

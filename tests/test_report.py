@@ -148,6 +148,17 @@ def test_every_move_of_an_object_moved_through_a_buffer_keeps_its_name():
     assert names == ["cell_phone_0", "cell_phone_1"] + ["cell_phone_0"] * 3
 
 
+def test_an_object_whose_grasps_failed_says_so():
+    objects, obs, goal, plan, ex = _three_objects()
+    failed = dc.replace(ex.records[1], grasped=False)
+    ex = dc.replace(ex, records=(ex.records[0], failed), busy=())
+    rows = {r["name"]: r for r in object_records(objects, goal, ex, plan, obs, TOL,
+                                                 "max_rounds")}
+    assert rows["knife_0"]["reason"].endswith(
+        "when the last round was spent; 1 of its grasps closed on nothing")
+    assert rows["fork_0"]["reason"] is None
+
+
 def test_a_robot_that_saw_an_object_tidy_is_told_apart_from_one_left_undone():
     objects, obs, goal, plan, ex = _three_objects()
     done = Execution(phase=Phase.DONE, round=2, records=ex.records)

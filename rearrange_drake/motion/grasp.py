@@ -41,9 +41,8 @@ MAX_COM_OFFSET = 0.02  # m a slid grasp point stays from the object's centre of 
 # with test_grasp's lift for fork, phone, knife, remote and spoon: every slide up to 2 cm off
 # lifts level, none 2.5 cm or more off does: a phone 3 cm off drags its far end)
 SLIDE_MARGIN = 0.003  # m the fingers keep inside the end of the box they close on
-MIN_PINCH = 0.002  # m of a box's side the fingertips must close on (a fork's 5 mm tines, from
-# 3 mm up, hold; a knife's 4 mm blade slips out: cutlery_ur3 with its knife held by the blade
-# fails every grasp)
+MIN_PINCH = 0.002  # m of a box's side the fingertips must close on (from 3 mm up: a knife's
+# 4 mm blade slips out, cutlery_ur3 with its knife held by the blade fails every grasp)
 
 
 def grip_boxes(cls: ObjectClass) -> list:

@@ -28,8 +28,9 @@ GRIP_TIME = 0.4  # s to close, or open, with the arm still
 JAW_MOVE_TIME = 0.3  # s: each change of the jaw command is a smooth step this long, at rest at
 # both ends (within GRIP_TIME): a jump kicks the fingers open past the release width
 # (test_grasp: test_jaws_let_go_without_opening_past_the_release_width)
-JOINT_SPEED_SHARE = 0.5  # of each joint's rated speed a segment's timing plans for (at its
-# minimum-jerk peak): differential IK may use VELOCITY_SHARE, the rest is room to track
+JOINT_SPEED_SHARE = 0.7  # of each joint's rated speed a segment's timing plans for (at its
+# minimum-jerk peak): differential IK may use VELOCITY_SHARE (0.8), the rest is room to track;
+# each move's rollout (tracks) checks it is enough, else the move is slowed (PACES)
 TRACK_TOLERANCE = 0.002  # m: differential IK, rolled out, comes this close at each checkpoint
 TRACK_ANGLE_TOLERANCE = 0.02  # rad
 TRACK_PATH_TOLERANCE = 0.005  # m: and this close everywhere between them

@@ -12,7 +12,8 @@ import numpy as np
 
 from rearrange_drake.geometry import obb_corners, obbs_overlap, yaw_error
 from rearrange_drake.models import TABLE_SIZE, load_catalogue
-from rearrange_drake.motion.grasp import RELEASE_MARGIN, grasp_slides, grip_width
+from rearrange_drake.motion.grasp import (RELEASE_MARGIN, fingertip_height, grasp_slides,
+                                          grip_width)
 from rearrange_drake.motion.jaws import (finger_footprints, jaw_opening, palm_footprint,
                                          release_opening)
 from rearrange_drake.motion.reach import Reach
@@ -24,6 +25,17 @@ def within_tolerance(obs_pose, goal_pose, label, tol: Tolerance) -> bool:
     period = load_catalogue()[label].symmetry_period()
     return (math.hypot(obs_pose[0] - goal_pose[0], obs_pose[1] - goal_pose[1]) <= tol.position
             and yaw_error(obs_pose[2], goal_pose[2], period) <= tol.yaw)
+
+
+def nearest_equivalent_yaw(label: str, yaw: float, near: float) -> float:
+    """Of the yaws at which a `label` object looks as it does at `yaw` (its symmetry), the one
+    nearest `near`: an apple is not turned at all, a phone at most a quarter turn, so the
+    wrist turns no more than the goal asks (test_planner:
+    test_a_symmetric_object_is_turned_no_more_than_its_symmetry_asks)."""
+    period = load_catalogue()[label].symmetry_period()
+    if period <= 0:
+        return near
+    return near + math.remainder(yaw - near, period) if period < 2 * math.pi else yaw
 
 
 def make_plan(observation, goal, reach: Reach, tol: Tolerance = Tolerance()) -> Plan:
@@ -66,7 +78,7 @@ def _items(observation, goal, tol: Tolerance) -> tuple[list, dict, list]:
             continue
         slot = goal.slots[slot_index]
         start = (obj.xy[0], obj.xy[1], obj.yaw)
-        target = (slot.xy[0], slot.xy[1], slot.yaw)
+        target = (slot.xy[0], slot.xy[1], nearest_equivalent_yaw(obj.label, slot.yaw, obj.yaw))
         if within_tolerance(start, target, obj.label, tol):
             target = start  # already tidy: stays (plan_order skips it)
         items.append(Item(str(k), catalogue[obj.label].footprint(), start, target))
@@ -183,10 +195,16 @@ def gripper_blocked(label: str, pose, others, opening: float, slide: float = 0.0
     """Whether the gripper, coming down on a `label` object at pose (x, y, yaw) with its jaws
     `opening` apart (the grasp slid `slide` along it), meets one of others ((label, pose)
     pairs): the palm's footprint overlaps one taller than its underside (less PALM_MARGIN),
-    or a finger's overlaps a footprint."""
+    or a finger's overlaps the footprint of one taller than the fingertips come down to (less
+    PALM_MARGIN: the fingers of a grasp on a cup, 4 cm up, pass over a fork beside it;
+    test_planner: test_fingers_pass_over_a_neighbour_lower_than_the_fingertips)."""
+    catalogue = load_catalogue()
+    fingertips = fingertip_height(catalogue[label])
+    taller = [(other, at) for other, at in others
+              if catalogue[other].height() > fingertips - PALM_MARGIN]
     return palm_blocked(label, pose, others, slide) or any(
         obbs_overlap(finger, _footprint(other, at), 0.0)
-        for finger in finger_footprints(label, pose, opening, slide) for other, at in others)
+        for finger in finger_footprints(label, pose, opening, slide) for other, at in taller)
 
 
 def palm_blocked(label: str, pose, others, slide: float = 0.0) -> bool:
