@@ -23,7 +23,8 @@ from rearrange_drake.motion.jaws import (APPROACH, ARM_TABLE_CLEARANCE, CARRY, F
                                          jaw_opening, move_geometry, move_jaw_plans, plan_move)
 from rearrange_drake.motion.reach import Reach
 from rearrange_drake.motion.schedule import _schedule, schedule_move, tracks
-from rearrange_drake.motion.transit import TRANSIT_HEIGHT, crossing_sink, transit_waypoints
+from rearrange_drake.motion.transit import (TRANSIT_HEIGHT, TRANSIT_SINK, crossing_sink,
+                                            transit_waypoints)
 from rearrange_drake.scene import Move
 from rearrange_drake.systems.diff_ik import make_diff_ik
 
@@ -101,8 +102,13 @@ def test_tiago_crosses_a_change_of_branch_with_its_torso_up(tiago):
     q_retreat = np.array([0.1355, 2.1131, 0.7533, 1.3344, 1.6267, -0.7589, 1.3593, -0.898])
     q_park = np.array([0.2497, 1.6597, 1.0208, -2.2302, 2.2862, -2.0179, 1.247, 0.9768])
     waypoints = transit_waypoints(tiago, q_retreat, q_park, TRANSIT_Z)
-    assert crossing_sink(tiago, waypoints[1], waypoints[-2]) > 0.1  # the bare crossing
-    assert max(q[0] for q in waypoints) > 0.33  # the torso goes up for it
+    sink = crossing_sink(tiago, waypoints[1], waypoints[-2])
+    assert sink > 0.1  # the bare crossing
+    # The torso goes up for it by as much as the gripper would sink, as far as it goes (here
+    # to the top: 0.35 m less its margin).
+    top = tiago.upper[0] - tiago.margins[0]
+    assert max(q[0] for q in waypoints) == pytest.approx(
+        min(top, max(waypoints[1][0], waypoints[-2][0]) + sink), abs=1e-9)
     traj, end = transit(waypoints, 0.0, tiago.plant.GetVelocityUpperLimits())
     start = tiago.grasp_pose(q_retreat).translation()
     lowest = math.inf
@@ -111,6 +117,25 @@ def test_tiago_crosses_a_change_of_branch_with_its_torso_up(tiago):
         if math.dist(p[:2], start[:2]) > 0.05:  # away from the rise above the fork
             lowest = min(lowest, p[2])
     assert lowest > TABLE_HEIGHT + 0.15
+
+
+def test_tiago_raises_its_torso_only_as_far_as_a_crossing_needs(tiago):
+    # From above one pick to above another on another branch: the bare crossing would let the
+    # gripper sink 4.4 cm; the torso rises by that, not to the top, and the gripper keeps
+    # within TRANSIT_SINK of the crossing's height.
+    q_from = np.array([0.2556, 1.4123, 1.0208, 0.6079, 2.0138, -1.1023, 0.7192, 0.2946])
+    q_to = np.array([0.2335, 0.779, 0.7115, -0.5329, 1.3335, -2.0244, 1.0691, -0.5952])
+    waypoints = transit_waypoints(tiago, q_from, q_to, TRANSIT_Z)
+    sink = crossing_sink(tiago, waypoints[1], waypoints[-2])
+    assert TRANSIT_SINK < sink < 0.06
+    torso = max(q[0] for q in waypoints)
+    assert torso == pytest.approx(max(waypoints[1][0], waypoints[-2][0]) + sink)
+    assert torso < tiago.upper[0] - tiago.margins[0] - 0.02
+    traj, end = transit(waypoints, 0.0, tiago.rated_speeds, tiago.rated_accelerations)
+    lowest = min(tiago.grasp_pose(traj.value(t).ravel()).translation()[2]
+                 for t in np.linspace(0.0, end, 200)
+                 if 0.25 * end < t < 0.75 * end)  # the crossing, not the rise and fall
+    assert lowest > TRANSIT_Z - TRANSIT_SINK
 
 
 def test_tiago_keeps_its_shoulder_off_the_table(tiago):

@@ -19,14 +19,18 @@ def transit_waypoints(arm, q_now, q_target, z: float) -> list:
     there, clear of what stands on the table. A rise the arm cannot finish stops as high as
     the chain got. Where the joint-space line between the raised ends lets the fingertips sink
     more than TRANSIT_SINK (a change of elbow and wrist branch swings the gripper down), an arm
-    with a lift joint crosses with the lift all the way up
-    (test_motion: test_tiago_crosses_a_change_of_branch_with_its_torso_up)."""
+    with a lift joint crosses with the lift raised by that sink (as far as it goes; the timed
+    spline strays from the joint-space line by a centimetre or two, TRANSIT_SINK covers it):
+    TIAGo's 0.07 m/s torso no longer climbs to the top for every such crossing
+    (test_motion: test_tiago_crosses_a_change_of_branch_with_its_torso_up,
+    test_tiago_raises_its_torso_only_as_far_as_a_crossing_needs)."""
     high = [_risen(arm, q_now, z), _risen(arm, q_target, z)]
-    if arm.kind.lift_joint and crossing_sink(arm, *high) > TRANSIT_SINK:
+    sink = crossing_sink(arm, *high) if arm.kind.lift_joint else 0.0
+    if sink > TRANSIT_SINK:
         k = arm.plant.GetJointByName(arm.kind.lift_joint, arm.model).position_start()
         raised = [q.copy() for q in high]
         for q in raised:
-            q[k] = arm.upper[k] - arm.margins[k]
+            q[k] = min(arm.upper[k] - arm.margins[k], q[k] + sink)
         high = [high[0], *raised, high[1]]
     waypoints = [np.asarray(q_now, float)]
     for q in high:
