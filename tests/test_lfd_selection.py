@@ -204,12 +204,18 @@ def test_relevance_costs_are_eq_11_per_demonstration():
         assert costs[m] == pytest.approx(total, rel=1e-6)
 
 
-def test_frame_sets_drop_a_frame_that_carries_nothing():
+def _with_a_random_third_frame():
+    """Training demonstrations and a held-out one, each with a third frame placed at random
+    (it carries nothing about the path)."""
     rng = np.random.default_rng(4)
     demos = [dc.replace(d, frames=[*d.frames, TaskFrame.planar(rng.uniform(-1, 1, 2),
                                                                rng.uniform(0, 2 * math.pi))])
-             for d in demo_set(n=7, seed=2)]  # a third frame placed at random
-    train, held = demos[:-1], demos[-1]
+             for d in demo_set(n=7, seed=2)]
+    return demos[:-1], demos[-1]
+
+
+def test_frame_sets_drop_a_frame_that_carries_nothing():
+    train, held = _with_a_random_third_frame()
     config = LfdConfig(frame_sets=((0, 1, 2), (0, 1)))
     members = capacities(train, config, select=False)
     weight = {f: sum(w for c, w in members if c.frames == f) for f in config.frame_sets}
@@ -248,11 +254,7 @@ def test_capacities_are_weighted_phase_by_phase():
 
 
 def test_frame_weights_must_earn_their_place():
-    rng = np.random.default_rng(4)
-    demos = [dc.replace(d, frames=[*d.frames, TaskFrame.planar(rng.uniform(-1, 1, 2),
-                                                               rng.uniform(0, 2 * math.pi))])
-             for d in demo_set(n=7, seed=2)]  # a third frame placed at random
-    train, held = demos[:-1], demos[-1]
+    train, held = _with_a_random_third_frame()
     grid = ((1.0, 1.0, 1.0), (1.0, 1.0, 0.1))
     result = generate_path(train, held.frames, held.t, LfdConfig(frame_weight_grid=grid),
                            select=False)
