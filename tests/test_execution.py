@@ -172,18 +172,44 @@ def test_the_park_pose_is_the_reachable_one_that_hides_least(ur3):
 
 def test_a_transit_keeps_to_the_rated_speeds_and_accelerations(ur3, tiago):
     from rearrange_drake.execution.executor import TRANSIT_Z
-    from rearrange_drake.execution.state import TRANSIT_SPEED_SHARE, transit
+    from rearrange_drake.execution.state import MIN_TRANSIT, TRANSIT_SPEED_SHARE, transit
     from rearrange_drake.motion.arm_model import solve_top_down
     from rearrange_drake.motion.transit import transit_waypoints
     for arm, target in ((ur3, [0.15, -0.15, 0.8]), (tiago, [-0.2, 0.1, 0.8])):
         q_to = solve_top_down(arm, target, 0.7, arm.home)
         waypoints = transit_waypoints(arm, arm.home, q_to, TRANSIT_Z)
-        traj, end = transit(waypoints, 1.0, arm.rated_speeds, arm.rated_accelerations)
+        assert len(waypoints) >= 3
+        traj, end = transit(waypoints, 1.0, arm)
+        assert traj.start_time() == pytest.approx(1.0)
         ts = np.linspace(1.0, end, 400)
+        v = TRANSIT_SPEED_SHARE * arm.rated_speeds
+        a = TRANSIT_SPEED_SHARE * arm.rated_accelerations
         speed = np.max(np.abs([traj.EvalDerivative(t, 1)[:, 0] for t in ts]), axis=0)
         accel = np.max(np.abs([traj.EvalDerivative(t, 2)[:, 0] for t in ts]), axis=0)
-        assert np.all(speed <= TRANSIT_SPEED_SHARE * arm.rated_speeds * 1.02), arm.name
-        assert np.all(accel <= TRANSIT_SPEED_SHARE * arm.rated_accelerations * 1.05), arm.name
+        assert np.all(speed <= v * (1 + 1e-6)), arm.name
+        assert np.all(accel <= a * (1 + 1e-6)), arm.name
+        # As fast as those limits allow: on every leg some joint reaches one of them.
+        assert np.max(np.maximum(speed / v, accel / a)) > 0.999, arm.name
+        np.testing.assert_allclose(traj.value(1.0)[:, 0], waypoints[0], atol=1e-9)
         np.testing.assert_allclose(traj.value(end)[:, 0], q_to, atol=1e-9)
-        # Without the acceleration limits the same transit is faster: they bind.
-        assert transit(waypoints, 1.0, arm.rated_speeds)[1] <= end
+        # Along the joint-space lines between the waypoints (what transit_waypoints checks
+        # for the fingertips' sink), at rest at each waypoint.
+        for t in ts:
+            q = traj.value(t)[:, 0]
+            gaps = [_off_segment(q, q0, q1) for q0, q1 in zip(waypoints, waypoints[1:])]
+            assert min(gaps) < 1e-9, (arm.name, t)
+        breaks = traj.get_segment_times()
+        for w in waypoints[1:-1]:
+            at = [t for t in breaks if np.max(np.abs(traj.value(t)[:, 0] - w)) < 1e-9]
+            assert at and np.max(np.abs(traj.EvalDerivative(at[0], 1))) < 1e-9, arm.name
+    # A transit to where the arm already is lasts MIN_TRANSIT, held.
+    traj, end = transit([ur3.home, ur3.home], 2.0, ur3)
+    assert end == pytest.approx(2.0 + MIN_TRANSIT)
+    np.testing.assert_allclose(traj.value(2.3)[:, 0], ur3.home)
+
+
+def _off_segment(q, q0, q1) -> float:
+    """How far (max over joints) q is from the joint-space segment q0-q1."""
+    d = np.subtract(q1, q0)
+    u = float(np.clip(np.dot(np.subtract(q, q0), d) / max(np.dot(d, d), 1e-18), 0.0, 1.0))
+    return float(np.max(np.abs(np.subtract(q, q0) - u * d)))

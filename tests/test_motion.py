@@ -23,8 +23,8 @@ from rearrange_drake.motion.jaws import (APPROACH, ARM_TABLE_CLEARANCE, CARRY, F
                                          jaw_opening, move_geometry, move_jaw_plans, plan_move)
 from rearrange_drake.motion.reach import Reach
 from rearrange_drake.motion.schedule import _schedule, schedule_move, tracks
-from rearrange_drake.motion.transit import (TRANSIT_HEIGHT, TRANSIT_SINK, crossing_sink,
-                                            transit_waypoints)
+from rearrange_drake.motion.transit import (TRANSIT_CLEARANCE, TRANSIT_HEIGHT, TRANSIT_SINK,
+                                            crossing_sink, transit_waypoints)
 from rearrange_drake.scene import Move
 from rearrange_drake.systems.diff_ik import make_diff_ik
 
@@ -83,7 +83,7 @@ def test_a_transit_stays_high_where_the_arm_changes_its_branch(tiago):
     waypoints = transit_waypoints(tiago, q_from, q_to, TABLE_HEIGHT + TRANSIT_HEIGHT)
     np.testing.assert_allclose(waypoints[0], q_from)
     np.testing.assert_allclose(waypoints[-1], q_to)
-    traj, end = transit(waypoints, 0.0, tiago.plant.GetVelocityUpperLimits())
+    traj, end = transit(waypoints, 0.0, tiago)
     heights = [tiago.grasp_pose(traj.value(t).ravel()).translation()[2]
                for t in np.linspace(0.0, end, 50)]
     assert min(heights) > 0.85 - 0.005
@@ -92,7 +92,7 @@ def test_a_transit_stays_high_where_the_arm_changes_its_branch(tiago):
     q_high = waypoints[2]
     still = transit_waypoints(tiago, q_high, q_high, TABLE_HEIGHT + 0.1)
     assert len(still) == 2
-    transit(still, 0.0, tiago.plant.GetVelocityUpperLimits())
+    transit(still, 0.0, tiago)
 
 
 def test_tiago_crosses_a_change_of_branch_with_its_torso_up(tiago):
@@ -109,14 +109,50 @@ def test_tiago_crosses_a_change_of_branch_with_its_torso_up(tiago):
     top = tiago.upper[0] - tiago.margins[0]
     assert max(q[0] for q in waypoints) == pytest.approx(
         min(top, max(waypoints[1][0], waypoints[-2][0]) + sink), abs=1e-9)
-    traj, end = transit(waypoints, 0.0, tiago.plant.GetVelocityUpperLimits())
+    traj, end = transit(waypoints, 0.0, tiago)
     start = tiago.grasp_pose(q_retreat).translation()
     lowest = math.inf
     for t in np.linspace(0.0, end, 200):
         p = tiago.grasp_pose(traj.value(t).ravel()).translation()
         if math.dist(p[:2], start[:2]) > 0.05:  # away from the rise above the fork
             lowest = min(lowest, p[2])
-    assert lowest > TABLE_HEIGHT + 0.15
+    # Over the tallest object with its clearance, less the centimetre the spline strays.
+    tallest = max(cls.height() for cls in load_catalogue().values())
+    assert lowest > TABLE_HEIGHT + tallest + TRANSIT_CLEARANCE - 0.01
+
+
+def test_a_crossing_the_lift_cannot_lift_enough_rises_higher(tiago):
+    # From above a cup TIAGo has just set down (its torso at the top already) to above a
+    # remote on another branch: with the torso raised as far as it goes the crossing still
+    # swung the fingertips 6.4 cm under the transit height, onto an apple 8 cm tall. Both ends
+    # rise further instead, and the fingertips keep within TRANSIT_SINK of the transit height.
+    q_from = np.array([0.3296, 1.2022, 0.8663, 0.8691, 2.1275, -0.7096, 0.7105, 1.3224])
+    q_to = np.array([0.1981, 1.0773, 1.0208, -1.5033, 2.2862, 0.8741, -0.9457, -0.2941])
+    assert q_from[0] > tiago.upper[0] - tiago.margins[0] - 0.02  # the torso near its top
+    waypoints = transit_waypoints(tiago, q_from, q_to, TRANSIT_Z)
+    crossing = waypoints[1:-1]
+    assert max(tiago.grasp_pose(q).translation()[2] for q in crossing) > TRANSIT_Z + 0.04
+    lowest = min(tiago.grasp_pose((1 - u) * q0 + u * q1).translation()[2]
+                 for q0, q1 in zip(crossing, crossing[1:]) for u in np.linspace(0, 1, 41))
+    assert lowest > TRANSIT_Z - TRANSIT_SINK
+
+
+def test_a_transit_rises_only_to_clear_the_tallest_object(tiago):
+    # From above one flat object to above another on the same branch: the fingertips rise
+    # from the approach (10 cm above the grasp) only to the transit height, which clears the
+    # catalogue's tallest object (a cup, 9 cm) by TRANSIT_SINK + TRANSIT_CLEARANCE; TIAGo's
+    # torso, which the folded arm rises on, moves at most that rise (at 0.056 m/s, a second).
+    tallest = max(cls.height() for cls in load_catalogue().values())
+    assert TRANSIT_HEIGHT == pytest.approx(tallest + TRANSIT_SINK + TRANSIT_CLEARANCE)
+    assert TRANSIT_HEIGHT < 0.16
+    z = TABLE_HEIGHT + 0.003 + APPROACH
+    q_from = solve_top_down(tiago, [0.17, 0.22, z], 0.0, tiago.home)
+    q_to = solve_top_down(tiago, [0.2, 0.04, z], 0.0, q_from)
+    waypoints = transit_waypoints(tiago, q_from, q_to, TRANSIT_Z)
+    rise = TRANSIT_Z - z
+    assert max(abs(q[0] - q_from[0]) for q in waypoints) < rise + 0.005
+    heights = [tiago.grasp_pose(q).translation()[2] for q in waypoints[1:-1]]
+    assert max(heights) == pytest.approx(TRANSIT_Z, abs=0.03)
 
 
 def test_tiago_raises_its_torso_only_as_far_as_a_crossing_needs(tiago):
@@ -131,7 +167,7 @@ def test_tiago_raises_its_torso_only_as_far_as_a_crossing_needs(tiago):
     torso = max(q[0] for q in waypoints)
     assert torso == pytest.approx(max(waypoints[1][0], waypoints[-2][0]) + sink)
     assert torso < tiago.upper[0] - tiago.margins[0] - 0.02
-    traj, end = transit(waypoints, 0.0, tiago.rated_speeds, tiago.rated_accelerations)
+    traj, end = transit(waypoints, 0.0, tiago)
     lowest = min(tiago.grasp_pose(traj.value(t).ravel()).translation()[2]
                  for t in np.linspace(0.0, end, 200)
                  if 0.25 * end < t < 0.75 * end)  # the crossing, not the rise and fall

@@ -137,8 +137,7 @@ class Executor:
         model = self.arms[arm]
         q_now = r.arms[arm].q
         pose, q_park = park_target(model, self.park_poses[arm], q_now, self.hides_table)
-        joint, joint_end = transit(transit_waypoints(model, q_now, q_park, TRANSIT_Z), t,
-                                   model.rated_speeds, model.rated_accelerations)
+        joint, joint_end = transit(transit_waypoints(model, q_now, q_park, TRANSIT_Z), t, model)
         ex = ex.with_command(arm, ArmCommand(joint, math.inf, hold_pose(pose, joint_end),
                                              constant_width(t)))
         parked = tuple(a for a in ex.parked if a != arm) + (arm,)
@@ -246,7 +245,7 @@ class Executor:
             rest = independent_moves(ex.queue, move, _footprint_size)
             return dc.replace(ex, skipped=ex.skipped + (skipped,), queue=rest)
         joint, joint_end = transit(transit_waypoints(model, q_now, schedule.q_above, TRANSIT_Z),
-                                   t, model.rated_speeds, model.rated_accelerations)
+                                   t, model)
         schedule = schedule.shifted(joint_end)  # the Cartesian part starts after the transit
         command = ArmCommand(joint, joint_end, schedule.pose_trajectory(),
                              schedule.width_trajectory())

@@ -23,7 +23,6 @@ SETTLED_SPEED = 0.02  # rad/s: joints slower than this are still, the camera may
 MAX_SETTLE = 5.0  # s waited at most for that after a park
 TRANSIT_SPEED_SHARE = 0.8  # of each joint's rated speed (and acceleration) in transits
 MIN_TRANSIT = 0.5  # s
-TRANSIT_SAMPLES = 200  # points a transit's speeds and accelerations are checked at
 ARRIVAL_TOLERANCE = 0.0015  # m: at a checkpoint the fingertips must be this close to the command
 MAX_WAIT = 3.0  # s a move is held back, in all, at most
 CHECKPOINT_WINDOW = 1.5 * UPDATE_PERIOD  # s after a checkpoint in which an update still sees it
@@ -145,34 +144,54 @@ def constant_width(t: float, width: float = GRIPPER.stroke) -> PiecewisePolynomi
     return PiecewisePolynomial.ZeroOrderHold([t, t + 1.0], np.array([[width, width]]))
 
 
-def transit(waypoints, t0: float, v_max, a_max=None) -> tuple[PiecewisePolynomial, float]:
-    """A smooth joint-space move through waypoints (zero end velocities) and its end time:
-    each leg timed for TRANSIT_SPEED_SHARE of the rated joint speeds v_max, then the whole
-    slowed (time-scaled) until, sampled, no joint exceeds that share of v_max or of its
-    rated acceleration a_max (test_execution: test_a_transit_keeps_to_the_rated_speeds_...)."""
-    v = TRANSIT_SPEED_SHARE * np.asarray(v_max, float)
-    a = None if a_max is None else TRANSIT_SPEED_SHARE * np.asarray(a_max, float)
-    times = [0.0]
+def transit(waypoints, t0: float, arm) -> tuple[PiecewisePolynomial, float]:
+    """A joint-space move along the straight lines between the waypoints, at rest at each, and
+    its end time. Each leg is the fastest synchronised trapezoid (or triangle) of speed that
+    keeps every joint within TRANSIT_SPEED_SHARE of its rated speed and acceleration (the
+    binding joint accelerates, cruises, brakes; the others keep pace). The path is exactly the
+    joint-space lines transit_waypoints checked (crossing_sink); a spline through the same
+    waypoints strays from them, once by 9 cm down onto a cup TIAGo had just set down, and
+    stopping at the few waypoints costs about what the spline's detours do
+    (test_execution: test_a_transit_keeps_to_the_rated_speeds_and_accelerations). At least
+    MIN_TRANSIT long."""
+    v = TRANSIT_SPEED_SHARE * np.asarray(arm.rated_speeds, float)
+    a = TRANSIT_SPEED_SHARE * np.asarray(arm.rated_accelerations, float)
+    times, knots, rates = [0.0], [np.asarray(waypoints[0], float)], [np.zeros(len(v))]
     for q0, q1 in zip(waypoints, waypoints[1:]):
-        step = np.abs(np.asarray(q1) - np.asarray(q0))
-        leg = max(MIN_TRANSIT / 2, float(np.max(step / v)))
-        if a is not None:  # a rest-to-rest cubic peaks at 6 step / leg^2
-            leg = max(leg, float(np.max(np.sqrt(6 * step / a))))
-        times.append(times[-1] + leg)
-    if a is not None:  # the spline through the legs, checked and slowed as a whole
-        traj = _spline(times, waypoints)
-        ts = np.linspace(0.0, times[-1], TRANSIT_SAMPLES)
-        speed = np.max(np.abs(np.column_stack([traj.EvalDerivative(t, 1) for t in ts])), axis=1)
-        accel = np.max(np.abs(np.column_stack([traj.EvalDerivative(t, 2) for t in ts])), axis=1)
-        scale = max(1.0, float(np.max(speed / v)), math.sqrt(float(np.max(accel / a))))
-        times = [scale * t for t in times]
-    return _spline([t0 + t for t in times], waypoints), t0 + times[-1]
+        step = np.asarray(q1, float) - np.asarray(q0, float)
+        if np.max(np.abs(step)) < 1e-12:
+            continue
+        for u, rate, dt in _trapezoid(step, v, a):
+            times.append(times[-1] + dt)
+            knots.append(np.asarray(q0, float) + u * step)
+            rates.append(rate * step)
+    if len(times) == 1:  # already there: held
+        times.append(MIN_TRANSIT)
+        knots.append(knots[0])
+        rates.append(rates[0])
+    scale = max(1.0, MIN_TRANSIT / times[-1])
+    traj = PiecewisePolynomial.CubicHermite([t0 + scale * t for t in times],
+                                            np.column_stack(knots),
+                                            np.column_stack(rates) / scale)
+    return traj, traj.end_time()
 
 
-def _spline(times, waypoints) -> PiecewisePolynomial:
-    return PiecewisePolynomial.CubicWithContinuousSecondDerivatives(
-        times, np.column_stack(waypoints), np.zeros(len(waypoints[0])),
-        np.zeros(len(waypoints[0])))
+def _trapezoid(step, v, a) -> list[tuple[float, float, float]]:
+    """The fastest rest-to-rest profile of u from 0 to 1 along `step` with each joint's speed
+    |step| u' within v and acceleration |step| u'' within a: (u, u', duration since the knot
+    before) at the end of each phase (speeding up, cruising if it does, slowing down). A
+    cubic Hermite through these knots is the profile exactly (each phase is a quadratic)."""
+    moving = np.abs(step) > 1e-12
+    top = float(np.min(v[moving] / np.abs(step[moving])))  # u' at most
+    push = float(np.min(a[moving] / np.abs(step[moving])))  # u'' at most
+    rate = min(top, math.sqrt(push))  # a triangle where the top speed is never reached
+    ramp = rate / push  # s to reach it
+    cruise = 1.0 / rate - ramp  # s at it (0 for a triangle)
+    phases = [(0.5 * rate * ramp, rate, ramp)]
+    if cruise > 1e-9:
+        phases.append((1.0 - 0.5 * rate * ramp, rate, cruise))
+    phases.append((1.0, 0.0, ramp))
+    return phases
 
 
 def due_checkpoint(schedule: MoveSchedule, t: float, waited: float) -> float | None:
