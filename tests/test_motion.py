@@ -257,9 +257,11 @@ def test_a_move_differential_ik_cannot_follow_is_slowed_or_replaced_until_it_can
     roll into its limit there is no longer offered); at full pace differential IK still lags
     the one left, and schedule_move slows it until the rollout (motion.schedule.tracks)
     follows it. The rollout agrees with Drake's integrator on both. (Timed for half the
-    rated joint speeds, where full pace lags on this move; the mechanism, not the share.)"""
+    rated joint speeds and segments of 0.2 s at least, where full pace lags on this move; the
+    mechanism, not the timing.)"""
     import rearrange_drake.motion.schedule as schedule
     monkeypatch.setattr(schedule, "JOINT_SPEED_SHARE", 0.5)
+    monkeypatch.setattr(schedule, "MIN_SEGMENT", 0.2)
     move = Move(0, "cup", "tiago", (-0.3, 0.25, 1.049), (-0.2997, 0.2496, 6.2792), False)
     q_near_limit = np.array([0.285, 0.087, 1.021, -0.969, 2.169, 0.898, -0.76, 2.024])
     g = move_geometry(move.label, move.pick, move.place)

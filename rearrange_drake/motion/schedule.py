@@ -19,12 +19,12 @@ from rearrange_drake.motion.jaws import (APPROACH, LINK_CLEARANCE, SEGMENTS,
 PLACE_CLEARANCE = 0.002  # released this much above where it was picked from the table
 SPEED = 0.5  # m/s the fingertips' peak speed: every segment is a minimum-jerk motion
 TURN_RATE = 3.0  # rad/s the jaws' peak turn rate
-MIN_SEGMENT = 0.2  # s
+MIN_SEGMENT = 0.15  # s
 MIN_JERK_PEAK = 1.875  # peak over mean speed of a minimum-jerk profile
 SEGMENT_KEYS = 12  # keyframes of a straight segment's minimum-jerk profile
 SET_DOWN_HEIGHT = 0.02  # m: descents slow down this high above the grasp and the release
 SET_DOWN_SLOWDOWN = 2.0  # and takes this many times its usual duration from there
-GRIP_TIME = 0.4  # s to close, or open, with the arm still
+GRIP_TIME = 0.3  # s to close, or open, with the arm still
 JAW_MOVE_TIME = 0.3  # s: each change of the jaw command is a smooth step this long, at rest at
 # both ends (within GRIP_TIME): a jump kicks the fingers open past the release width
 # (test_grasp: test_jaws_let_go_without_opening_past_the_release_width)
