@@ -121,6 +121,32 @@ def test_tiago_crosses_a_change_of_branch_with_its_torso_up(tiago):
     assert lowest > TABLE_HEIGHT + tallest + TRANSIT_CLEARANCE - 0.01
 
 
+def test_ik_gives_the_turn_of_a_joint_nearest_the_seed(ur3, tiago):
+    # mixed_two_arms: the UR3 parked, then sent above a pair of scissors. IK from a random
+    # restart put the shoulder lift at 4.72 rad (-1.56 a turn less) and the last wrist at
+    # -4.57 (1.71): the transit's straight joint-space line swung the gripper 10 cm into the
+    # table, through a fork and a knife.
+    from rearrange_drake.motion.arm_model import nearest_turn
+    q_park = np.array([1.09, -2.05, 1.18, -0.7, -1.57, -0.48])
+    far = np.array([-1.26, 4.72, 1.87, 1.27, 1.57, -4.57])
+    near = nearest_turn(ur3, far, q_park)
+    np.testing.assert_allclose(near, [-1.26, 4.72 - 2 * math.pi, 1.87, 1.27, 1.57,
+                                      -4.57 + 2 * math.pi], atol=1e-12)
+    np.testing.assert_allclose(ur3.grasp_pose(near).GetAsMatrix4(),
+                               ur3.grasp_pose(far).GetAsMatrix4(), atol=1e-9)
+    # Every branch IK gives for the scissors' approach lies within half a turn of the park.
+    g, plan = plan_move("scissors", (0.11979, -0.269225, 0.172444),
+                        (-0.05541, -0.132034, 1.57286), ur3, q_park)
+    assert plan is not None and np.max(np.abs(plan.q_above - q_park)) <= math.pi
+    waypoints = transit_waypoints(ur3, q_park, plan.q_above, TRANSIT_Z)
+    lowest = min(ur3.grasp_pose((1 - u) * q0 + u * q1).translation()[2]
+                 for q0, q1 in zip(waypoints, waypoints[1:]) for u in np.linspace(0, 1, 41))
+    assert lowest > g.z + APPROACH - 0.005
+    # A joint whose range is less than a turn keeps its value (TIAGo's torso and arm).
+    q = tiago.home + 0.1
+    np.testing.assert_array_equal(nearest_turn(tiago, q, q + 2 * math.pi), q)
+
+
 def test_a_crossing_the_lift_cannot_lift_enough_rises_higher(tiago):
     # From above a cup TIAGo has just set down (its torso at the top already) to above a
     # remote on another branch: with the torso raised as far as it goes the crossing still

@@ -80,7 +80,9 @@ def _arm_pixels(station, root_context) -> int:
 def test_after_a_time_limit_the_final_image_has_the_arms_parked():
     scenario = load_scenario(SCENARIOS[0], ["outputs.replay=false"])
     station, rearrangement, _, simulator = build_simulation(scenario)
-    _simulate(simulator, station, rearrangement, 0.3, len(scenario.objects),
+    # Cut 0.15 s in: the arm, on its way to park (transits at 0.9 of its rated speeds), still
+    # stands over the table.
+    _simulate(simulator, station, rearrangement, 0.15, len(scenario.objects),
               Progress(enabled=False))
     context = simulator.get_context()
     assert not rearrangement.source.execution(

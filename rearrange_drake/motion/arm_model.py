@@ -318,13 +318,30 @@ def solve_ik_seeds(arm: ArmModel, X_WG: RigidTransform, q_seed) -> np.ndarray | 
     return next(ik_branches(arm, X_WG, q_seed), None)
 
 
+def nearest_turn(arm: ArmModel, q, reference) -> np.ndarray:
+    """q with each joint turned by whole turns (2 pi) to lie nearest reference, where that
+    stays inside its limits less its margin: the same pose. A UR3 joint spans two turns, and
+    IK from a restart's random seed may land a whole turn away from where the arm is; a
+    transit there swung the gripper through the table (a joint whose range is under a turn,
+    TIAGo's or a prismatic one, is never moved: test_motion:
+    test_ik_gives_the_turn_of_a_joint_nearest_the_seed)."""
+    q = np.array(q, float)
+    lower, upper = arm.lower + arm.margins, arm.upper - arm.margins
+    for k in range(len(q)):
+        turned = q[k] + 2 * math.pi * round((reference[k] - q[k]) / (2 * math.pi))
+        if lower[k] <= turned <= upper[k]:
+            q[k] = turned
+    return q
+
+
 def ik_branches(arm: ArmModel, X_WG: RigidTransform, q_seed, apart: float = 1.0):
-    """IK solutions from each of _ik_seeds in turn, skipping any within `apart` rad (every
-    joint) of one already given: the seed's own branch first, then others (at most
-    len(_ik_seeds) solves)."""
+    """IK solutions from each of _ik_seeds in turn, each turned to lie nearest q_seed
+    (nearest_turn), skipping any within `apart` rad (every joint) of one already given: the
+    seed's own branch first, then others (at most len(_ik_seeds) solves)."""
     found = []
     for seed in _ik_seeds(arm, q_seed):  # bounded
         q = solve_ik(arm, X_WG, seed)
+        q = None if q is None else nearest_turn(arm, q, q_seed)
         if q is not None and all(np.max(np.abs(q - f)) > apart for f in found):
             found.append(q)
             yield q
@@ -343,6 +360,7 @@ def solve_top_down(arm: ArmModel, xyz, closing_yaw: float, q_seed) -> np.ndarray
         for yaw in (closing_yaw, closing_yaw + math.pi):
             X = RigidTransform(top_down_rotation(yaw), np.asarray(xyz, float))
             q = solve_ik(arm, X, seed)
+            q = None if q is None else nearest_turn(arm, q, q_seed)
             if q is not None and (best is None or
                                   np.linalg.norm(q - q_seed) < np.linalg.norm(best - q_seed)):
                 best = q
