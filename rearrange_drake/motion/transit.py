@@ -78,11 +78,8 @@ CROSSING_SAMPLES = 20  # points checked along a crossing's joint-space line
 def crossing_sink(arm, q0, q1) -> float:
     """How far the grasp frame sinks below the lower of its two ends along the joint-space
     line from q0 to q1 (sampled)."""
-    q0, q1 = np.asarray(q0, float), np.asarray(q1, float)
-    ends = min(arm.grasp_pose(q0).translation()[2], arm.grasp_pose(q1).translation()[2])
-    heights = [arm.grasp_pose((1 - u) * q0 + u * q1).translation()[2]
-               for u in np.linspace(0.0, 1.0, CROSSING_SAMPLES)[1:-1]]
-    return max(0.0, ends - min(heights, default=ends))
+    ends = min(arm.grasp_pose(np.asarray(q, float)).translation()[2] for q in (q0, q1))
+    return max(0.0, ends - _lowest(arm, q0, q1))
 
 
 def _lowest(arm, q0, q1) -> float:
