@@ -197,7 +197,8 @@ def object_records(objects, goal, execution, plan, last_observation, tolerance,
         status, reason = _status(row, goal, unmovable.get(k), ending, execution, k, current,
                                  observed[k] if k >= 0 else None, tolerance, period)
         failed = sum(r.grasped is False for r in mine)
-        if failed and status == "out_of_tolerance":  # a neighbour in the way, or a grasp that missed
+        # Grasps that closed on nothing: a neighbour in the way, or a grasp that missed.
+        if failed and status == "out_of_tolerance":
             reason += f"; {failed} of its grasps closed on nothing"
         row.update(status=status, reason=reason, reachable=status != "out_of_reach")
         rows.append(row)
