@@ -290,11 +290,19 @@ def test_an_interrupted_batch_resumes_and_skips_the_finished_runs(tmp_path):
 @pytest.mark.slow
 def test_scaling_is_two_batches_of_identical_runs_with_2_then_1_workers(monkeypatch):
     from rearrange_drake.bench import e2e
+    from rearrange_drake.batch import runner
     monkeypatch.setattr(e2e, "SCALING_DURATION", 2.0)
+    batches = []
+    run_batch = runner.run_batch
+    monkeypatch.setattr(runner, "run_batch", lambda runs, *a, **k: (batches.append(runs),
+                                                                   run_batch(runs, *a, **k))[1])
     calibration = e2e.scaling("local", None, 2)
     two, one = calibration["batches"]
     assert (two["workers"], one["workers"]) == (2, 1) and calibration["lost"] == 0
-    assert [r["case"] for r in two["runs"]] == ["random_ur3_0", "random_ur3_1"]
+    assert sorted(r["case"] for r in two["runs"]) == ["scaling_0", "scaling_1"]
+    # copies of one table, so each worker gets the same work (seeds end at different times)
+    scenarios = [{**r.raw, "name": ""} for runs in batches for r in runs]
+    assert len(scenarios) == 4 and all(s == scenarios[0] for s in scenarios)
     assert len({r["worker"] for r in two["runs"]}) == 2 and len({r["worker"] for r in
                                                                one["runs"]}) == 1
     assert calibration["scaling_2_workers"] == pytest.approx(

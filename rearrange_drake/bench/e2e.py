@@ -19,8 +19,11 @@ How issue 19's figures are measured:
 - robot_s_per_object_median: per run the moves' simulated seconds (t_end - t_start of each,
   summed over the arms) over the distinct objects moved; the median over runs that moved one.
 - scaling_2_workers: a calibration batch apart from the cases: --scaling-runs identical short
-  runs (UR3 tables of 3 objects, seeds 0.., SCALING_DURATION simulated s each, a noise-free
-  camera), run on a fresh --scaling-engine with 2 workers and then with 1; throughput is runs
+  runs (copies of one UR3 table of 3 objects, seed SCALING_SEED, at most SCALING_DURATION
+  simulated s, a noise-free camera; copies, so that each worker gets the same work: tables of
+  different seeds end at different times, and 4 runs of unequal length measure how they pack
+  onto 2 workers, not throughput), run on a fresh --scaling-engine with 2 workers and then with
+  1; throughput is runs
   over the wall seconds from the first run submitted to the last result (the engine already
   started, its workers not yet warm); scaling_2_workers is the 2-worker throughput over the
   1-worker one. Its runs are under `batch.scaling`, not among the cases.
@@ -46,8 +49,9 @@ from rearrange_drake.bench import (BenchArgumentError, count, nonnegative_float,
 _summary = summarize  # the metrics over runs' figures (batch.summary)
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 MAX_BUFFER_SEEDS = 20  # seeds scanned at most for a table that needs a buffer move
-SCALING_DURATION = 15.0  # simulated s of each calibration run
-SCALING_OBJECTS = (3, 3)  # every calibration table alike, so 2 workers split the work evenly
+SCALING_DURATION = 15.0  # simulated s of each calibration run at most
+SCALING_OBJECTS = (3, 3)
+SCALING_SEED = 0  # the calibration table: every calibration run is a copy of it
 
 
 def add_arguments(parser) -> None:
@@ -167,8 +171,8 @@ def scaling(engine_name: str, address, runs_n: int, progress=None) -> dict:
     wall seconds, throughput and runs}."""
     from rearrange_drake.batch.engines import make_engine
     from rearrange_drake.batch.runner import run_batch
-    tables = [("ur3", random_table("ur3", seed, SCALING_DURATION, SCALING_OBJECTS))
-              for seed in range(runs_n)]
+    table = random_table("ur3", SCALING_SEED, SCALING_DURATION, SCALING_OBJECTS)
+    tables = [("ur3", {**table, "name": f"scaling_{k}"}) for k in range(runs_n)]
     runs = build_runs(tables=tables, overrides=["camera.noise=none"])
     batches, lost = {}, 0
     for workers in (2, 1):  # 2 first: neither batch finds a warm worker of the other's
