@@ -147,6 +147,89 @@ def test_ik_gives_the_turn_of_a_joint_nearest_the_seed(ur3, tiago):
     np.testing.assert_array_equal(nearest_turn(tiago, q, q + 2 * math.pi), q)
 
 
+def test_a_reused_ik_program_solves_as_a_fresh_one(ur3, tiago):
+    # solve_ik re-poses one program per arm; a program built afresh for each pose (as solve_ik
+    # did before) must give the same joints, bit for bit, or the same failure.
+    from pydrake.math import RotationMatrix
+    from pydrake.multibody.inverse_kinematics import InverseKinematics
+    from pydrake.solvers import Solve
+
+    from rearrange_drake.motion.arm_model import motion_weights
+
+    def fresh(arm, X, q_seed, tol=1e-4, angle=2e-3):
+        ik = InverseKinematics(arm.plant)
+        world, p = arm.plant.world_frame(), X.translation()
+        ik.AddPositionConstraint(arm.grasp_frame, [0, 0, 0], world, p - tol, p + tol)
+        ik.AddOrientationConstraint(arm.grasp_frame, RotationMatrix(), world, X.rotation(),
+                                    angle)
+        prog, lower, upper = ik.get_mutable_prog(), arm.lower + arm.margins, arm.upper - arm.margins
+        prog.AddBoundingBoxConstraint(lower, upper, ik.q())
+        seed = np.clip(q_seed, lower, upper)
+        prog.AddQuadraticErrorCost(np.diag(motion_weights(arm)) * 0.01, seed, ik.q())
+        prog.SetInitialGuess(ik.q(), seed)
+        result = Solve(prog)
+        return result.GetSolution(ik.q()) if result.is_success() else None
+
+    rng = np.random.default_rng(3)
+    outcomes = set()
+    for arm in (ur3, tiago):
+        for _ in range(12):
+            X = RigidTransform(top_down_rotation(rng.uniform(-math.pi, math.pi)),
+                               [rng.uniform(-0.4, 0.4), rng.uniform(-0.3, 0.3),
+                                TABLE_HEIGHT + rng.uniform(0.0, 0.4)])
+            seed = rng.uniform(arm.lower, arm.upper)
+            expected, got = fresh(arm, X, seed), solve_ik(arm, X, seed)
+            outcomes.add(expected is None)
+            if expected is None:
+                assert got is None
+            else:
+                np.testing.assert_array_equal(got, expected)
+    assert outcomes == {True, False}  # solutions and failures both compared
+
+
+def test_follow_ik_solves_a_chain_as_solve_ik_does(ur3, tiago, monkeypatch):
+    # Jaw plans follow a move's poses CHECK_STEP apart with follow_ik (Gauss-Newton); each
+    # answer must be a solution of solve_ik's problem: the pose within its tolerance, the
+    # joints inside the limits less margins, next to SNOPT's from the same seed.
+    from pydrake.math import RotationMatrix
+
+    from rearrange_drake.motion import arm_model
+
+    snopt_calls = []
+    solve = arm_model.solve_ik
+    monkeypatch.setattr(arm_model, "solve_ik", lambda *a, **k: (snopt_calls.append(1),
+                                                               solve(*a, **k))[1])
+    rng = np.random.default_rng(5)
+    gaps, solved = [], 0
+    for arm, y in ((ur3, -0.05), (tiago, 0.1)):
+        for _ in range(6):
+            pick = np.array([rng.uniform(-0.25, 0.25), y + rng.uniform(-0.1, 0.1)])
+            place = np.array([rng.uniform(-0.25, 0.25), y + rng.uniform(-0.1, 0.1)])
+            yaw, turn = rng.uniform(-math.pi, math.pi), rng.uniform(-1.5, 1.5)
+            q = next(ik_branches(arm, RigidTransform(top_down_rotation(yaw),
+                                                     [*pick, TABLE_HEIGHT + 0.13]), arm.home))
+            for u in np.linspace(0.0, 1.0, 20)[1:]:
+                X = RigidTransform(top_down_rotation(yaw + u * turn),
+                                   [*(pick + u * (place - pick)), TABLE_HEIGHT + 0.13])
+                snopt_calls.clear()
+                got, expected = arm_model.follow_ik(arm, X, q), solve(arm, X, q)
+                assert (got is None) == (expected is None)
+                if got is None:
+                    break
+                solved += 1
+                X_got = arm.grasp_pose(got)
+                assert np.max(np.abs(X_got.translation() - X.translation())) <= 1e-4 + 1e-8
+                R = X_got.rotation().inverse() @ X.rotation()
+                assert R.ToAngleAxis().angle() <= 2e-3 + 1e-8  # (SNOPT: on the bound)
+                assert np.all(got >= arm.lower + arm.margins)
+                assert np.all(got <= arm.upper - arm.margins)
+                if not snopt_calls:  # Gauss-Newton's own answer
+                    gaps.append(np.max(np.abs(got - expected)))
+                q = expected
+    assert solved >= 150 and len(gaps) >= 0.9 * solved  # SNOPT only where Newton fails
+    assert np.median(gaps) < 0.01 and max(gaps) < 0.05
+
+
 def test_a_crossing_the_lift_cannot_lift_enough_rises_higher(tiago):
     # From above a cup TIAGo has just set down (its torso at the top already) to above a
     # remote on another branch: with the torso raised as far as it goes the crossing still
@@ -282,11 +365,12 @@ def test_a_move_differential_ik_cannot_follow_is_slowed_or_replaced_until_it_can
     The IK chain of every jaw plan now runs on to the retreat (the plan that drove the wrist
     roll into its limit there is no longer offered); at full pace differential IK still lags
     the one left, and schedule_move slows it until the rollout (motion.schedule.tracks)
-    follows it. The rollout agrees with Drake's integrator on both. (Timed for half the
+    follows it. The rollout agrees with Drake's integrator on both. (Timed for 0.9 of the
     rated joint speeds and segments of 0.2 s at least, where full pace lags on this move; the
-    mechanism, not the timing.)"""
+    mechanism, not the timing: with follow_ik's chain the move's joint travel changed a little
+    and at half the speeds full pace came to track.)"""
     import rearrange_drake.motion.schedule as schedule
-    monkeypatch.setattr(schedule, "JOINT_SPEED_SHARE", 0.5)
+    monkeypatch.setattr(schedule, "JOINT_SPEED_SHARE", 0.9)
     monkeypatch.setattr(schedule, "MIN_SEGMENT", 0.2)
     move = Move(0, "cup", "tiago", (-0.3, 0.25, 1.049), (-0.2997, 0.2496, 6.2792), False)
     q_near_limit = np.array([0.285, 0.087, 1.021, -0.969, 2.169, 0.898, -0.76, 2.024])

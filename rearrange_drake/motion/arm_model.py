@@ -17,7 +17,8 @@ from pydrake.multibody.inverse_kinematics import (DifferentialInverseKinematicsP
                                                   DoDifferentialInverseKinematics,
                                                   InverseKinematics)
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.multibody.tree import FixedOffsetFrame, Frame, ModelInstanceIndex
+from pydrake.multibody.tree import (FixedOffsetFrame, Frame, JacobianWrtVariable,
+                                    ModelInstanceIndex)
 from pydrake.solvers import Solve
 
 from rearrange_drake.models import TABLE_HEIGHT, TABLE_SIZE, TABLE_THICKNESS
@@ -44,6 +45,7 @@ class ArmModel:
     limits: tuple  # (lower, upper): the model's joint limits narrowed by the kind's working_limits
     margins: np.ndarray  # per joint, how far inside `limits` IK keeps (joint_margins)
     fk_context: object = dc.field(default=None, repr=False, compare=False)  # made on first use
+    ik_program: object = dc.field(default=None, repr=False, compare=False)  # IkProgram, likewise
 
     @property
     def lower(self) -> np.ndarray:
@@ -276,29 +278,111 @@ def motion_weights(arm: ArmModel) -> np.ndarray:
     return (float(np.max(v)) / v) ** 2
 
 
+class IkProgram:
+    """One arm's IK program, built once and re-posed for each solve: building Drake's
+    InverseKinematics costs a sixth of a solve. Each solve's program is the one a fresh build
+    makes (the position constraint's bounds set, the orientation constraint and the seed's
+    cost replaced, in the same order), so the solutions are identical, bit for bit
+    (test_motion: test_a_reused_ik_program_solves_as_a_fresh_one)."""
+
+    def __init__(self, arm: ArmModel):
+        self.arm = arm
+        self._ik = InverseKinematics(arm.plant)
+        self._position = self._ik.AddPositionConstraint(
+            arm.grasp_frame, [0, 0, 0], arm.plant.world_frame(), np.zeros(3), np.zeros(3))
+        self._orientation = self._cost = None
+        self._prog = self._ik.get_mutable_prog()
+        self.lower, self.upper = arm.lower + arm.margins, arm.upper - arm.margins
+        self._prog.AddBoundingBoxConstraint(self.lower, self.upper, self._ik.q())
+        self._weights = np.diag(motion_weights(arm)) * 0.01
+
+    def solve(self, X_WG: RigidTransform, q_seed, position_tol: float,
+              angle_tol: float) -> np.ndarray | None:
+        q, prog = self._ik.q(), self._prog
+        p = X_WG.translation()
+        self._position.evaluator().set_bounds(p - position_tol, p + position_tol)
+        if self._orientation is not None:
+            prog.RemoveConstraint(self._orientation)
+        self._orientation = self._ik.AddOrientationConstraint(
+            self.arm.grasp_frame, RotationMatrix(), self.arm.plant.world_frame(),
+            X_WG.rotation(), angle_tol)
+        if self._cost is not None:
+            prog.RemoveCost(self._cost)
+        seed = np.clip(np.asarray(q_seed, float), self.lower, self.upper)
+        self._cost = prog.AddQuadraticErrorCost(self._weights, seed, q)
+        prog.SetInitialGuess(q, seed)
+        result = Solve(prog)
+        return result.GetSolution(q) if result.is_success() else None
+
+
 def solve_ik(arm: ArmModel, X_WG: RigidTransform, q_seed, position_tol: float = 1e-4,
              angle_tol: float = 2e-3) -> np.ndarray | None:
-    """Joint positions putting the grasp frame at X_WG within tolerance, or None.
+    """Joint positions putting the grasp frame at X_WG within tolerance, or None: of those,
+    the nearest the seed (weighted by motion_weights).
 
     Joints stay arm.margins inside their limits.
     """
-    ik = InverseKinematics(arm.plant)
-    world = arm.plant.world_frame()
-    p = X_WG.translation()
-    ik.AddPositionConstraint(arm.grasp_frame, [0, 0, 0], world, p - position_tol, p + position_tol)
-    ik.AddOrientationConstraint(arm.grasp_frame, RotationMatrix(), world, X_WG.rotation(),
-                                angle_tol)
-    q = ik.q()
-    prog = ik.get_mutable_prog()
+    if arm.ik_program is None or arm.ik_program.arm is not arm:  # (a dc.replace'd copy)
+        arm.ik_program = IkProgram(arm)
+    return arm.ik_program.solve(X_WG, q_seed, position_tol, angle_tol)
+
+
+FOLLOW_ITERATIONS = 6  # Gauss-Newton iterations follow_ik tries before it hands over to SNOPT
+
+
+def follow_ik(arm: ArmModel, X_WG: RigidTransform, q_near) -> np.ndarray | None:
+    """solve_ik for a pose a step (a few centimetres, a few tenths of a radian) from the grasp
+    pose at q_near, as along a move's chain of checked poses: the same problem (the solution
+    nearest q_near, weighted by motion_weights, joints inside their limits less margins)
+    solved by Gauss-Newton from q_near, each step the weighted least-distance one onto the
+    linearised pose constraint, joints that would leave their limits held there. It converges
+    in 2-3 iterations to the exact pose at a third of SNOPT's cost; where it does not (a
+    singularity, too few free joints) it is solve_ik. Its joints lie within solve_ik's
+    tolerance box of SNOPT's (0.004 rad apart, median: test_motion:
+    test_follow_ik_solves_a_chain_as_solve_ik_does)."""
     lower, upper = arm.lower + arm.margins, arm.upper - arm.margins
-    prog.AddBoundingBoxConstraint(lower, upper, q)
-    seed = np.clip(np.asarray(q_seed, float), lower, upper)
-    prog.AddQuadraticErrorCost(np.diag(motion_weights(arm)) * 0.01, seed, q)
-    prog.SetInitialGuess(q, seed)
-    result = Solve(prog)
-    if not result.is_success():
-        return None
-    return result.GetSolution(q)
+    seed = np.clip(np.asarray(q_near, float), lower, upper)
+    w_inv = 1.0 / motion_weights(arm)
+    plant, context, frame = arm.plant, arm._scratch_context(), arm.grasp_frame
+    world = plant.world_frame()
+    p_goal, R_goal = X_WG.translation(), X_WG.rotation().matrix()
+
+    def error(q):  # [rotation vector, position] from the pose at q to the goal, and J
+        plant.SetPositions(context, q)
+        X = frame.CalcPoseInWorld(context)
+        R = R_goal @ X.rotation().matrix().T
+        angle = math.acos(max(-1.0, min(1.0, (np.trace(R) - 1.0) / 2.0)))
+        axis = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+        sin = math.sin(angle)
+        e = np.r_[axis * (angle / (2.0 * sin)) if sin > 1e-9 else axis / 2.0,
+                  p_goal - X.translation()]
+        J = plant.CalcJacobianSpatialVelocity(context, JacobianWrtVariable.kQDot, frame,
+                                              [0.0, 0.0, 0.0], world, world)
+        return e, angle, J
+
+    q, free = seed.copy(), np.ones(len(seed), bool)
+    for _ in range(FOLLOW_ITERATIONS):  # bounded
+        e, angle, J = error(q)
+        if np.max(np.abs(e[3:])) < 1e-6 and angle < 2e-5:
+            return q
+        for _ in range(len(q)):  # bounded: each pass holds one more joint at a limit
+            w = np.where(free, w_inv, 0.0)
+            d = np.where(free, q - seed, 0.0)
+            try:
+                lam = np.linalg.solve((J * w) @ J.T, e + J @ d)
+            except np.linalg.LinAlgError:
+                return solve_ik(arm, X_WG, q_near)
+            q_next = q - d + w * (J.T @ lam)
+            out = free & ((q_next < lower) | (q_next > upper))
+            if not out.any():
+                break
+            q = np.where(out, np.clip(q_next, lower, upper), q)
+            free &= ~out
+            if np.count_nonzero(free) < len(e):
+                return solve_ik(arm, X_WG, q_near)
+            e, angle, J = error(q)
+        q = q_next
+    return solve_ik(arm, X_WG, q_near)
 
 
 IK_RESTARTS = 8  # extra seeds tried (deterministically) when the given ones fail

@@ -17,7 +17,7 @@ from pydrake.math import RigidTransform
 from rearrange_drake.geometry import obb_corners, obbs_overlap, rotation_2d
 from rearrange_drake.lfd.table_paths import MIN_LFD_DISTANCE, lfd_path
 from rearrange_drake.models import TABLE_HEIGHT, load_catalogue
-from rearrange_drake.motion.arm_model import ik_branches, solve_ik, top_down_rotation
+from rearrange_drake.motion.arm_model import follow_ik, ik_branches, top_down_rotation
 from rearrange_drake.motion.grasp import (RELEASE_MARGIN, fingertip_height, grasp_point_xy,
                                           grip_width)
 from rearrange_drake.robots import GRIPPER
@@ -263,7 +263,7 @@ def _follows(arm, poses, q_start, carried=None) -> list | None:
     None where that fails."""
     q, chain = q_start, []
     for k, pose in enumerate(poses):  # bounded by the poses
-        q_next = solve_ik(arm, pose, q)
+        q_next = follow_ik(arm, pose, q)  # each pose CHECK_STEP from the one before
         if (q_next is None or np.max(np.abs(q_next - q)) > MAX_JOINT_STEP
                 or arm.table_clearance(q_next) < ARM_TABLE_CLEARANCE):
             return None
