@@ -249,7 +249,11 @@ class RayEngine:
         if not self._refs:
             time.sleep(min(timeout, 0.05))
             return []
-        ready, _ = ray.wait(list(self._refs), num_returns=len(self._refs), timeout=timeout)
+        # Back as soon as one run is done (a free worker is given its next run at once; with
+        # num_returns=len(refs) a finished run waited out the timeout), with every other done.
+        ready, pending = ray.wait(list(self._refs), num_returns=1, timeout=timeout)
+        if ready and pending:
+            ready += ray.wait(pending, num_returns=len(pending), timeout=0)[0]
         events = []
         for ref in ready:
             task_id = self._refs.pop(ref)
