@@ -209,18 +209,18 @@ def local_ray():
     ray.shutdown()
 
 
-def _nap(spec, running_dir):  # a Ray task in place of a run: sleeps spec["s"] seconds
-    time.sleep(spec["s"])
-    return {"status": "ok", "slept": spec["s"]}
-
-
 @pytest.mark.slow
 def test_ray_gives_back_a_finished_run_while_another_still_runs(local_ray):
     # A worker whose run is done gets its next run at once: the poll returns that result, not
     # after its timeout (it waited for every run in flight, up to POLL_S of idle per run).
+    def nap(spec, running_dir):  # in place of a run (local: pickled by value for the worker)
+        import time
+        time.sleep(spec["s"])
+        return {"status": "ok", "slept": spec["s"]}
+
     engine = RayEngine(2)
     engine.start()  # on the fixture's Ray
-    engine._remote = local_ray.remote(num_cpus=1)(_nap)
+    engine._remote = local_ray.remote(num_cpus=1)(nap)
     engine.submit(0, {"s": 30.0}, None)
     engine.submit(1, {"s": 0.2}, None)
     local_ray.get(engine._remote.remote({"s": 0.0}, None))  # the workers are up
