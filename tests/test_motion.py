@@ -230,6 +230,29 @@ def test_follow_ik_solves_a_chain_as_solve_ik_does(ur3, tiago, monkeypatch):
     assert np.median(gaps) < 0.01 and max(gaps) < 0.05
 
 
+def test_a_transit_that_folds_the_fingers_into_the_arm_is_not_preferred(ur3):
+    # random_both_2 of the dense tables: from its park the UR3 was sent to a folded-back
+    # branch above a lone cell phone (shoulder pan 2.95, lift -2.7 to -2.95, elbow +-0.24);
+    # on the way the open fingers ran into its upper arm and forearm and jammed there, 20 cm
+    # above the phone, and the grasp closed on nothing, three times.
+    from rearrange_drake.motion.jaws import SELF_CLEARANCE
+    from rearrange_drake.motion.schedule import transit_self_clearance
+    park = np.array([1.094, -2.05, 1.177, -0.699, -1.567, -0.477])
+    folded = np.array([2.948, -2.734, -0.236, 1.401, -1.57, -0.338])  # what was chosen
+    move = Move(0, "cell phone", "ur3", (0.17748, -0.09921, 0.14498),
+                (0.16951, -0.09789, 0.0), False)
+    assert transit_self_clearance(ur3, park, folded) < SELF_CLEARANCE
+    g = move_geometry(move.label, move.pick, move.place)
+    above = jaws._top_down(g.pick_xy, g.z + APPROACH, 0.0).translation()
+    np.testing.assert_allclose(ur3.grasp_pose(folded).translation(), above, atol=0.01)
+    chosen = schedule_move(move, ur3, 0.0, park)
+    assert chosen.tracked
+    assert transit_self_clearance(ur3, park, chosen.q_above) >= SELF_CLEARANCE
+    # Every branch a jaw plan starts from keeps its links off the gripper there.
+    for plan in move_jaw_plans(move.label, move.pick, move.place, ur3, park, g):
+        assert ur3.gripper_clearance(plan.q_above) >= SELF_CLEARANCE
+
+
 def test_a_crossing_the_lift_cannot_lift_enough_rises_higher(tiago):
     # From above a cup TIAGo has just set down (its torso at the top already) to above a
     # remote on another branch: with the torso raised as far as it goes the crossing still

@@ -44,6 +44,9 @@ class ArmModel:
     table_bodies: frozenset
     limits: tuple  # (lower, upper): the model's joint limits narrowed by the kind's working_limits
     margins: np.ndarray  # per joint, how far inside `limits` IK keeps (joint_margins)
+    # Bodies of surface_in_body that can swing into the gripper: all but the two next to it
+    # (moved by the last two joints only, they stay beside its mount whatever the joints)
+    gripper_reach_bodies: frozenset = frozenset()
     fk_context: object = dc.field(default=None, repr=False, compare=False)  # made on first use
     ik_program: object = dc.field(default=None, repr=False, compare=False)  # IkProgram, likewise
 
@@ -87,6 +90,20 @@ class ArmModel:
         return self._in_world(q, {b: p for b, p in self.surface_in_body.items()
                                   if bodies is None or b in bodies})
 
+    def gripper_clearance(self, q) -> float:
+        """How far (m) the arm's own links (gripper_reach_bodies) keep from the gripper's box
+        (palm and open fingers, from the fingertips up to the mount) at q: a joint-space
+        transit that folds the arm back can swing the fingers into its upper arm, where they
+        jam (random_both_2 of the dense tables: the UR3's fingers closed on its forearm and
+        the grasp below came to nothing; test_motion:
+        test_a_transit_that_folds_the_fingers_into_the_arm_is_not_preferred)."""
+        points = self.dense_surface(q, self.gripper_reach_bodies)
+        if not len(points):
+            return math.inf
+        p = self.grasp_pose(q).inverse().multiply(points.T).T
+        outside = np.maximum(np.maximum(GRIPPER_BOX[0] - p, p - GRIPPER_BOX[1]), 0.0)
+        return float(np.min(np.linalg.norm(outside, axis=1)))
+
     def _in_world(self, q, points_in_body: dict) -> np.ndarray:
         """The points (body name -> (n, 3) in the body frame) in the world at q, stacked."""
         context = self._scratch_context()
@@ -122,6 +139,12 @@ class ArmModel:
             self.fk_context = self.plant.CreateDefaultContext()
         return self.fk_context
 
+
+# The gripper's box in its grasp frame (the fingertip centre; the mount GRIPPER.finger_size[2]
+# + palm thickness away along -z): the palm's footprint, which the open fingers lie inside.
+GRIPPER_BOX = (np.array([-GRIPPER.palm_size[0] / 2, -GRIPPER.palm_size[1] / 2,
+                         -(GRIPPER.finger_size[2] + GRIPPER.palm_size[2])]),
+               np.array([GRIPPER.palm_size[0] / 2, GRIPPER.palm_size[1] / 2, 0.0]))
 
 DIFF_IK_PERIOD = 0.005  # s
 VELOCITY_SHARE = 0.8  # of each joint's rated velocity that differential IK may use
@@ -174,10 +197,13 @@ def make_arm_model(name: str, kind: ArmKind | str, X_WB: RigidTransform,
     surfaces = {b: p for b, p in _cylinder_surfaces(plant, scene_graph, model).items()
                 if b not in with_grasp}
     limits = _working_limits(plant, model, kind)
+    beside_gripper = {plant.GetJointByName(j, model).parent_body().name()
+                      for j in kind.joints[-2:]}
     return ArmModel(name, kind, plant, model, grasp, X_WB, home,
                     _cylinder_samples(plant, scene_graph, model), surfaces,
                     frozenset(plant.get_body(b).name() for b in moving),
-                    limits, joint_margins(plant, model, kind, limits))
+                    limits, joint_margins(plant, model, kind, limits),
+                    gripper_reach_bodies=frozenset(surfaces) - beside_gripper)
 
 
 def _working_limits(plant, model, kind: ArmKind) -> tuple[np.ndarray, np.ndarray]:

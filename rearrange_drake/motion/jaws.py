@@ -36,6 +36,8 @@ OPENING_STEP = 0.003  # m: openings tried from width + JAW_MARGIN down to width 
 ARM_TABLE_CLEARANCE = 0.01  # m: the arm's links (not the gripper) stay this far above the top
 HELD_CLEARANCE = 0.01  # m: and this far from the box of the object they carry
 LINK_CLEARANCE = 0.01  # m: and, where a jaw plan can, this far from every neighbour's box
+SELF_CLEARANCE = 0.01  # m: the arm's links keep this far from the gripper's box (above the
+# pick, and along the transit there: motion.schedule), or the fingers jam against the arm
 MAX_BRANCHES = 3  # IK branches above the pick tried per jaw direction (the seed's first)
 MAX_JOINT_STEP = 1.0  # rad between checked poses at most CHECK_STEP apart: more is a branch change
 CHECK_STEP = 0.03  # m (and CHECK_TURN rad) between the poses checked along a move
@@ -113,7 +115,8 @@ def jaw_plans(pick_yaw: float, place_yaw: float, arm, pick_xyz, place_xyz, path_
     MAX_BRANCHES IK solutions above the pick (the seed's branch first: a turn one elbow or
     wrist configuration cannot make, another often can); each option with no joint jump over
     MAX_JOINT_STEP is given (a wrist with +-120 degrees of roll cannot always turn the short
-    way). At most 2 x 2 x MAX_BRANCHES. neighbours ((label, (x, y, yaw)), ...: what stands on
+    way); a branch whose links come within SELF_CLEARANCE of the gripper above the pick is
+    passed over. At most 2 x 2 x MAX_BRANCHES. neighbours ((label, (x, y, yaw)), ...: what stands on
     the table meanwhile) set each plan's link_clearance.
     """
     short = math.remainder(place_yaw - pick_yaw, 2 * math.pi)
@@ -135,7 +138,9 @@ def jaw_plans(pick_yaw: float, place_yaw: float, arm, pick_xyz, place_xyz, path_
             parts += [carry_poses, _vertical(place_xyz, z + carry, z, a + turn),
                       _vertical(place_xyz, z, z + approach, a + turn)]
             options.append((turn, parts))
-        branches = ik_branches(arm, _top_down(pick_xyz, z + approach, a), q_seed, MAX_JOINT_STEP)
+        branches = (q for q in ik_branches(arm, _top_down(pick_xyz, z + approach, a), q_seed,
+                                           MAX_JOINT_STEP)
+                    if arm.gripper_clearance(q) >= SELF_CLEARANCE)  # not folded onto the fingers
         # Lazily: a later branch is solved only when the ones before fail.
         for q_above in itertools.islice(branches, MAX_BRANCHES):
             for turn, parts in options:

@@ -12,7 +12,7 @@ from pydrake.trajectories import PiecewisePolynomial, PiecewisePose
 from rearrange_drake.models import load_catalogue
 from rearrange_drake.motion.arm_model import DIFF_IK_PERIOD, diff_ik_parameters, top_down_rotation
 from rearrange_drake.motion.grasp import RELEASE_MARGIN, grip_width
-from rearrange_drake.motion.jaws import (APPROACH, LINK_CLEARANCE, SEGMENTS,
+from rearrange_drake.motion.jaws import (APPROACH, LINK_CLEARANCE, SEGMENTS, SELF_CLEARANCE,
                                          JawPlan, MoveGeometry, arc_fraction, jaw_opening,
                                          move_geometry, move_jaw_plans)
 
@@ -144,10 +144,14 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
     plans = list(itertools.islice(move_jaw_plans(move.label, move.pick, move.place, arm,
                                                  q_seed, g, move.neighbours, move.grasp_slide),
                                   MAX_ROLLOUTS))
-    # Those that keep the arm's links off the neighbours first (else the one that comes
-    # least close), then the soonest done: getting there from q_seed (a jaw direction half a
-    # turn of the wrist away costs a second or two) plus the move itself at full pace.
-    plans.sort(key=lambda jaws: (jaws.link_clearance < LINK_CLEARANCE,
+    # Those whose transit there keeps the arm's links off its gripper first (folded back, the
+    # fingers jam against the upper arm), then those that keep the arm's links off the
+    # neighbours (else the one that comes least close), then the soonest done: getting there
+    # from q_seed (a jaw direction half a turn of the wrist away costs a second or two) plus
+    # the move itself at full pace.
+    plans.sort(key=lambda jaws: (transit_self_clearance(arm, q_seed, jaws.q_above)
+                                 < SELF_CLEARANCE,
+                                 jaws.link_clearance < LINK_CLEARANCE,
                                  -min(jaws.link_clearance, LINK_CLEARANCE),
                                  _reach_time(arm, q_seed, jaws.q_above)
                                  + _schedule(move, g, jaws, 0.0, 1.0, arm).end))
@@ -161,6 +165,18 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
                     return schedule
     return dc.replace(_schedule(move, g, plans[0], t0, PACES[-1], arm), tracked=False) \
         if plans else None
+
+
+TRANSIT_SAMPLES = 20  # joints checked along a transit's line for transit_self_clearance
+
+
+def transit_self_clearance(arm, q_from, q_to) -> float:
+    """The closest (m) the arm's links come to its gripper (ArmModel.gripper_clearance) along
+    the joint-space line from q_from to q_to: the transit's crossing, between its short rises
+    (test_motion: test_a_transit_that_folds_the_fingers_into_the_arm_is_not_preferred)."""
+    q_from, q_to = np.asarray(q_from, float), np.asarray(q_to, float)
+    return min(arm.gripper_clearance((1 - u) * q_from + u * q_to)
+               for u in np.linspace(0.0, 1.0, TRANSIT_SAMPLES))
 
 
 def tracks(arm, schedule: MoveSchedule) -> bool:
