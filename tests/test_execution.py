@@ -170,6 +170,26 @@ def test_the_park_pose_is_the_reachable_one_that_hides_least(ur3):
     np.testing.assert_array_equal(q, ur3.home)
 
 
+def test_the_park_is_the_turn_of_each_joint_nearest_the_arm(ur3, monkeypatch):
+    # The dense table random_both_2: the UR3 above a buffer spot parks; IK from its joints gave
+    # the park a whole turn away in the shoulder lift (3.90) and first wrist (-6.19), and the
+    # straight transit there swung the gripper 47 cm below the table top (its wrist was left
+    # lying on a fork for 24 s).
+    from rearrange_drake.models import TABLE_HEIGHT
+    from rearrange_drake.motion.transit import _lowest, transit_waypoints
+    q_now = np.array([0.375, -0.55, 0.52, -1.543, -1.571, -0.991])
+    far = np.array([2.036, 3.899, 0.717, -6.189, -1.572, 0.465])
+    pose = ur3.grasp_pose(far)
+    from rearrange_drake.execution import parking
+    monkeypatch.setattr(parking, "solve_ik", lambda arm, X, seed: far)  # what SNOPT gave
+    X, q = park_target(ur3, [pose], q_now)
+    assert X is pose
+    np.testing.assert_allclose(ur3.grasp_pose(q).translation(), pose.translation(), atol=1e-3)
+    assert np.max(np.abs(q - q_now)) <= math.pi
+    waypoints = transit_waypoints(ur3, q_now, q, TABLE_HEIGHT + 0.15)
+    assert min(_lowest(ur3, a, b) for a, b in zip(waypoints, waypoints[1:])) > TABLE_HEIGHT + 0.05
+
+
 def test_a_transit_keeps_to_the_rated_speeds_and_accelerations(ur3, tiago):
     from rearrange_drake.execution.executor import TRANSIT_Z
     from rearrange_drake.execution.state import MIN_TRANSIT, TRANSIT_SPEED_SHARE, transit

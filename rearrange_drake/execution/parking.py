@@ -7,7 +7,7 @@ import numpy as np
 from pydrake.math import RigidTransform
 
 from rearrange_drake.models import TABLE_HEIGHT, TABLE_SIZE
-from rearrange_drake.motion.arm_model import ArmModel, solve_ik, solve_top_down
+from rearrange_drake.motion.arm_model import ArmModel, nearest_turn, solve_ik, solve_top_down
 
 PARK_HEIGHT = 0.35  # m above the table
 PARK_HEIGHTS = (PARK_HEIGHT, PARK_HEIGHT + 0.1)  # tried in turn
@@ -62,12 +62,16 @@ def park_target(arm: ArmModel, candidates, q_now, hides_table=None
                 ) -> tuple[RigidTransform, np.ndarray]:
     """Of the arm's park candidates, the one reachable from its current joints that hides
     least of the table (hides_table(arm, q) -> a count; None: all count the same), with its
-    joints; home when none is reachable."""
+    joints, each turned to lie nearest q_now (SNOPT from far joints may land a whole turn away:
+    the straight transit to that swung a parking UR3 47 cm below the table top in the dense
+    table random_both_2, its wrist left lying on a fork; test_execution:
+    test_the_park_is_the_turn_of_each_joint_nearest_the_arm); home when none is reachable."""
     best = None
     for pose in candidates:
         q = solve_ik(arm, pose, q_now)
         if q is None:
             continue
+        q = nearest_turn(arm, q, q_now)
         score = hides_table(arm, q) if hides_table else 0
         if best is None or score < best[0]:
             best = (score, pose, q)
