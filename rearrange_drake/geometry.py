@@ -51,3 +51,12 @@ def inside_rectangle(points: np.ndarray, half_extent, margin: float = 0.0) -> bo
     p = np.atleast_2d(points)
     return bool(np.all(np.abs(p[:, 0]) <= half_extent[0] - margin)
                 and np.all(np.abs(p[:, 1]) <= half_extent[1] - margin))
+
+
+def distance_to_box(points: np.ndarray, lo, hi) -> float:
+    """The least distance from points (n, 3) to the axis-aligned box [lo, hi] (0 for a point
+    inside it; inf without points)."""
+    if not len(points):
+        return math.inf
+    outside = np.maximum(np.maximum(np.asarray(lo) - points, points - np.asarray(hi)), 0.0)
+    return float(np.min(np.linalg.norm(outside, axis=1)))

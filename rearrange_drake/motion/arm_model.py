@@ -21,6 +21,7 @@ from pydrake.multibody.tree import (FixedOffsetFrame, Frame, JacobianWrtVariable
                                     ModelInstanceIndex)
 from pydrake.solvers import Solve
 
+from rearrange_drake.geometry import distance_to_box
 from rearrange_drake.models import TABLE_HEIGHT, TABLE_SIZE, TABLE_THICKNESS
 from rearrange_drake.models.parsing import new_parser
 from rearrange_drake.robots import ARM_KINDS, GRIPPER, ArmKind
@@ -98,11 +99,7 @@ class ArmModel:
         the grasp below came to nothing; test_motion:
         test_a_transit_that_folds_the_fingers_into_the_arm_is_not_preferred)."""
         points = self.dense_surface(q, self.gripper_reach_bodies)
-        if not len(points):
-            return math.inf
-        p = self.grasp_pose(q).inverse().multiply(points.T).T
-        outside = np.maximum(np.maximum(GRIPPER_BOX[0] - p, p - GRIPPER_BOX[1]), 0.0)
-        return float(np.min(np.linalg.norm(outside, axis=1)))
+        return distance_to_box(self.grasp_pose(q).inverse().multiply(points.T).T, *GRIPPER_BOX)
 
     def _in_world(self, q, points_in_body: dict) -> np.ndarray:
         """The points (body name -> (n, 3) in the body frame) in the world at q, stacked."""
@@ -373,7 +370,7 @@ def follow_ik(arm: ArmModel, X_WG: RigidTransform, q_near) -> np.ndarray | None:
     world = plant.world_frame()
     p_goal, R_goal = X_WG.translation(), X_WG.rotation().matrix()
 
-    def error(q):  # [rotation vector, position] from the pose at q to the goal, and J
+    def error(q):  # [rotation vector, position] from the pose at q to the goal, and the angle
         plant.SetPositions(context, q)
         X = frame.CalcPoseInWorld(context)
         R = R_goal @ X.rotation().matrix().T
@@ -382,15 +379,18 @@ def follow_ik(arm: ArmModel, X_WG: RigidTransform, q_near) -> np.ndarray | None:
         sin = math.sin(angle)
         e = np.r_[axis * (angle / (2.0 * sin)) if sin > 1e-9 else axis / 2.0,
                   p_goal - X.translation()]
-        J = plant.CalcJacobianSpatialVelocity(context, JacobianWrtVariable.kQDot, frame,
-                                              [0.0, 0.0, 0.0], world, world)
-        return e, angle, J
+        return e, angle
+
+    def jacobian():  # at the positions error() last set
+        return plant.CalcJacobianSpatialVelocity(context, JacobianWrtVariable.kQDot, frame,
+                                                 [0.0, 0.0, 0.0], world, world)
 
     q, free = seed.copy(), np.ones(len(seed), bool)
     for _ in range(FOLLOW_ITERATIONS):  # bounded
-        e, angle, J = error(q)
+        e, angle = error(q)
         if np.max(np.abs(e[3:])) < 1e-6 and angle < 2e-5:
-            return q
+            return q  # (converged: no Jacobian needed)
+        J = jacobian()
         for _ in range(len(q)):  # bounded: each pass holds one more joint at a limit
             w = np.where(free, w_inv, 0.0)
             d = np.where(free, q - seed, 0.0)
@@ -406,7 +406,8 @@ def follow_ik(arm: ArmModel, X_WG: RigidTransform, q_near) -> np.ndarray | None:
             free &= ~out
             if np.count_nonzero(free) < len(e):
                 return solve_ik(arm, X_WG, q_near)
-            e, angle, J = error(q)
+            e, angle = error(q)
+            J = jacobian()
         q = q_next
     return solve_ik(arm, X_WG, q_near)
 

@@ -14,7 +14,7 @@ import math
 import numpy as np
 from pydrake.math import RigidTransform
 
-from rearrange_drake.geometry import obb_corners, obbs_overlap, rotation_2d
+from rearrange_drake.geometry import distance_to_box, obb_corners, obbs_overlap, rotation_2d
 from rearrange_drake.lfd.table_paths import MIN_LFD_DISTANCE, lfd_path
 from rearrange_drake.models import TABLE_HEIGHT, load_catalogue
 from rearrange_drake.motion.arm_model import follow_ik, ik_branches, top_down_rotation
@@ -87,11 +87,7 @@ def held_clearance(arm, q, X_WG: RigidTransform, held: HeldBox, flip: float) -> 
     """Distance from the arm's links at q to the box of an object held with the grasp frame at
     X_WG (link surface points to the box; inf without links)."""
     X_OW = (X_WG @ held.X_GO(flip)).inverse()
-    p = X_OW.multiply(arm.dense_surface(q).T).T
-    if not len(p):
-        return math.inf
-    outside = np.maximum(np.maximum(held.lo - p, p - held.hi), 0.0)
-    return float(np.min(np.linalg.norm(outside, axis=1)))
+    return distance_to_box(X_OW.multiply(arm.dense_surface(q).T).T, held.lo, held.hi)
 
 
 def plan_jaws(pick_yaw: float, place_yaw: float, arm, pick_xyz, place_xyz, path_xy, q_seed,
