@@ -190,6 +190,26 @@ def test_the_park_is_the_turn_of_each_joint_nearest_the_arm(ur3, monkeypatch):
     assert min(_lowest(ur3, a, b) for a, b in zip(waypoints, waypoints[1:])) > TABLE_HEIGHT + 0.05
 
 
+def test_a_park_that_folds_the_gripper_into_the_arm_is_not_taken(tiago, monkeypatch):
+    # random_both_0: IK from TIAGo's joints gave a park with the arm folded back (shoulder
+    # 2.44, elbow -2.45), its gripper 8 mm inside its own torso lift link for the whole run.
+    from rearrange_drake.execution import parking
+    from rearrange_drake.motion.jaws import SELF_CLEARANCE
+    q_now = np.array([0.236, 1.643, 1.021, -2.26, 2.248, -2.002, 1.291, 0.966])
+    folded = np.array([0.316, 2.442, 1.021, -2.45, 2.249, -1.92, 1.344, 1.907])
+    assert tiago.gripper_clearance(folded) < SELF_CLEARANCE  # the case is still one
+    into_torso, beside = tiago.grasp_pose(folded), tiago.grasp_pose(q_now)
+    ik = parking.solve_ik
+    monkeypatch.setattr(parking, "solve_ik", lambda arm, X, seed: folded if X is into_torso
+                        else ik(arm, X, seed))  # what SNOPT gave, from either seed
+    X, q = park_target(tiago, [into_torso, beside], q_now)
+    assert X is beside
+    assert parking.clear_of_itself(tiago, q_now, q) >= SELF_CLEARANCE
+    # With no clear park, the one that keeps most clearance.
+    X, q = park_target(tiago, [into_torso], q_now)
+    assert X is into_torso
+
+
 def test_a_transit_keeps_to_the_rated_speeds_and_accelerations(ur3, tiago):
     from rearrange_drake.execution.executor import TRANSIT_Z
     from rearrange_drake.execution.state import MIN_TRANSIT, TRANSIT_SPEED_SHARE, transit

@@ -8,6 +8,8 @@ from pydrake.math import RigidTransform
 
 from rearrange_drake.models import TABLE_HEIGHT, TABLE_SIZE
 from rearrange_drake.motion.arm_model import ArmModel, nearest_turn, solve_ik, solve_top_down
+from rearrange_drake.motion.jaws import SELF_CLEARANCE
+from rearrange_drake.motion.schedule import transit_self_clearance
 
 PARK_HEIGHT = 0.35  # m above the table
 PARK_HEIGHTS = (PARK_HEIGHT, PARK_HEIGHT + 0.1)  # tried in turn
@@ -65,18 +67,40 @@ def park_target(arm: ArmModel, candidates, q_now, hides_table=None
     joints, each turned to lie nearest q_now (SNOPT from far joints may land a whole turn away:
     the straight transit to that swung a parking UR3 47 cm below the table top in the dense
     table random_both_2, its wrist left lying on a fork; test_execution:
-    test_the_park_is_the_turn_of_each_joint_nearest_the_arm); home when none is reachable."""
+    test_the_park_is_the_turn_of_each_joint_nearest_the_arm); home when none is reachable.
+
+    A park whose joints, or whose transit from q_now, bring the arm's links within
+    SELF_CLEARANCE of its own gripper (clear_of_itself) comes after every clear one, and IK
+    from the home joints is tried for it too; of parks none of which is clear, the one that
+    keeps most clearance. random_both_0: TIAGo's park from IK at its joints folded its gripper
+    8 mm into its own torso lift link for the whole run (190 N of contact force), and the UR3's
+    last park swung its fingers into its upper arm (test_execution:
+    test_a_park_that_folds_the_gripper_into_the_arm_is_not_taken)."""
     best = None
     for pose in candidates:
-        q = solve_ik(arm, pose, q_now)
-        if q is None:
-            continue
-        q = nearest_turn(arm, q, q_now)
-        score = hides_table(arm, q) if hides_table else 0
-        if best is None or score < best[0]:
-            best = (score, pose, q)
-        if score == 0:
+        for seed in (q_now, arm.home):  # the arm's own branch first
+            q = solve_ik(arm, pose, seed)
+            if q is None:
+                continue
+            q = nearest_turn(arm, q, q_now)
+            clearance = clear_of_itself(arm, q_now, q)
+            hides = hides_table(arm, q) if hides_table else 0
+            score = (0, hides, 0.0) if clearance >= SELF_CLEARANCE else (1, -clearance, hides)
+            if best is None or score < best[0]:
+                best = (score, pose, q)
+            if clearance >= SELF_CLEARANCE:
+                break
+        if best is not None and best[0] == (0, 0, 0.0):
             break
     if best is None:
         return arm.grasp_pose(arm.home), arm.home
     return best[1], best[2]
+
+
+def clear_of_itself(arm: ArmModel, q_now, q) -> float:
+    """How far (m) the arm's links keep from its gripper at the park q and on the transit's
+    joint-space line there from q_now (transit_self_clearance), not counting what q_now
+    itself lacks: an arm already folded onto its gripper is judged by where it goes."""
+    line = transit_self_clearance(arm, q_now, q)
+    start = arm.gripper_clearance(q_now)
+    return min(arm.gripper_clearance(q), line if line < start else math.inf)
