@@ -27,7 +27,8 @@ from rearrange_drake.geometry import yaw_error
 from rearrange_drake.imagination.matching import assign
 from rearrange_drake.models import load_catalogue
 
-REPORT_VERSION = 4  # 4: SI keys with units, one record per object, endings, tolerances
+REPORT_VERSION = 5  # 4: SI keys with units, one record per object, endings, tolerances;
+# 5: the arms' contacts with themselves and each other (arm_self_contacts)
 SCHEMA_PATH = Path(__file__).with_name("report.schema.json")
 
 ENDINGS = {  # ending.name -> what it means
@@ -311,6 +312,23 @@ def collisions(touches, records, objects, edges=()) -> list[dict]:
     return out
 
 
+def arm_self_contacts(arm_pairs) -> list[dict]:
+    """The arms' contacts with themselves and each other (no plan means one: a park or a
+    transit that folds the gripper into the arm, two arms meeting): per pair of bodies, its
+    episodes (samples (t, arm, body, arm, body) EPISODE_GAP apart at most) merged into the
+    first and last time and the number of samples."""
+    out: dict = {}
+    for t, arm_a, body_a, arm_b, body_b in arm_pairs:
+        key = (arm_a, body_a, arm_b, body_b)
+        e = out.setdefault(key, {"arms": [arm_a, arm_b], "bodies": [body_a, body_b],
+                                 "t_first_s": _r(t, 3), "t_last_s": _r(t, 3), "samples": 0,
+                                 "episodes": 0})
+        if e["samples"] == 0 or t - e["t_last_s"] > EPISODE_GAP:
+            e["episodes"] += 1
+        e["t_last_s"], e["samples"] = _r(t, 3), e["samples"] + 1
+    return list(out.values())
+
+
 def _pushed(episode: dict, edges) -> float:
     """m the object moved over a contact episode: from the last edge at or before its first
     sample to the first edge at or after its last one (else its first and last samples)."""
@@ -350,7 +368,7 @@ def goal_record(goal) -> dict:
                             "reachable": bool(c.reachable)} for c in goal.candidates]}
 
 
-def execution_record(execution, plan, objects, touches=(), edges=(),
+def execution_record(execution, plan, objects, touches=(), edges=(), arm_pairs=(),
                      last_observation=None) -> dict:
     """The moves, rounds, retries, skipped moves, what the last plan could not move, and the
     arm contacts no move explains."""
@@ -372,6 +390,7 @@ def execution_record(execution, plan, objects, touches=(), edges=(),
                       for i, label, why in plan.unmovable],
         "collisions": hits,
         "arm_contact_samples": len(touches),  # every (t, arm, object) contact sampled
+        "arm_self_contacts": arm_self_contacts(arm_pairs),
     }
 
 
@@ -389,6 +408,7 @@ def totals_record(rows, execution_section) -> dict:
         "bystander_disturbance_m_max": max_or_none(bystanders),
         "collisions": len(hits),
         "collision_push_m_max": max_or_none([h["pushed_m"] for h in hits]),
+        "arm_self_contacts": sum(e["episodes"] for e in execution_section["arm_self_contacts"]),
     }
 
 
@@ -535,7 +555,8 @@ class RunReport:
             lines.append(("no bystanders (every object was moved)" if by is None else
                           f"bystanders moved at most {mm(by)}") + f"; {tot['collisions']} "
                          f"unplanned arm contact(s)" + ("" if push is None else
-                                                        f", pushing at most {mm(push)}"))
+                                                        f", pushing at most {mm(push)}")
+                         + f"; {tot['arm_self_contacts']} arm self-contact(s)")
         for o in d["objects"]:
             if o["status"] != "within_tolerance":
                 lines.append(f"  left: {o['name']} ({o['status'].replace('_', ' ')}): "

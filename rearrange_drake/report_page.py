@@ -116,7 +116,8 @@ def _objects(d: dict) -> str:
             "</span><span>" + ("no bystanders" if t["bystander_disturbance_m_max"] is None else
                                f"bystanders moved at most "
                                f"{_mm(t['bystander_disturbance_m_max'])} mm") +
-            f"</span><span>{t['collisions']} unplanned arm contact(s)</span></p>")
+            f"</span><span>{t['collisions']} unplanned arm contact(s)</span>"
+            f"<span>{t['arm_self_contacts']} arm self-contact(s)</span></p>")
 
 
 def _figures(images: dict) -> str:

@@ -266,9 +266,9 @@ def _output(system, port: str, root_context):
 
 
 def _contact_log(contacts, root_context) -> tuple:
-    """(samples, edges) of the arm contact log."""
+    """(samples, edges, arm pairs) of the arm contact log."""
     context = contacts.GetMyContextFromRoot(root_context)
-    return contacts.samples(context), contacts.edges(context)
+    return contacts.samples(context), contacts.edges(context), contacts.arm_pairs(context)
 
 
 def _stage_seconds(timer, simulate_s: float) -> dict:

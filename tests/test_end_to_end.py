@@ -213,7 +213,7 @@ def test_robot_time_per_object_counts_each_object_once():
         objects = [{"position_error_m": 0.001, "yaw_error_rad": 0.0, "goal": {},
                     "status": "within_tolerance", "reason": None}] * 3
         totals = {"within_tolerance": 3, "bystander_disturbance_m_max": None, "collisions": 0,
-                  "collision_push_m_max": None}
+                  "collision_push_m_max": None, "arm_self_contacts": 0}
         ending, exit_status, sim_time_s, realtime_factor = "done", 0, 30.0, 0.5
         timings = {"stage_s": {}}
 

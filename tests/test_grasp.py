@@ -199,3 +199,41 @@ def test_grasp_slides_keep_the_fingers_on_a_box_near_the_centre_of_mass():
     knife = catalogue["knife"]
     assert all(knife.grasp.xy[0] + s + GRIPPER.finger_size[0] / 2 <= -0.005
                for s in grasp_slides(knife))
+
+
+@pytest.mark.parametrize("folded", [True, False], ids=["folded", "clear"])
+def test_the_contact_log_sees_an_arm_touching_itself(folded):
+    # random_both_0: TIAGo parked with its gripper pressed into its own torso lift link for the
+    # whole run; the log saw only arm-object pairs, so no report showed it.
+    from pydrake.systems.primitives import ConstantVectorSource
+    from rearrange_drake.report import arm_self_contacts
+    scenario = scenario_from_dict({"robots": [TIAGO], "objects": [
+        {"label": "apple", "xy": [0.2, -0.1], "yaw_deg": 0.0}]})
+    station = make_station(scenario)
+    name = scenario.robots[0].name
+    q = np.array([0.316, 2.442, 1.021, -2.45, 2.249, -1.92, 1.344, 1.907] if folded else
+                 [0.236, 1.643, 1.021, -2.26, 2.248, -2.002, 1.291, 0.966])
+    builder = DiagramBuilder()
+    builder.AddSystem(station.diagram)
+    hold = builder.AddSystem(ConstantVectorSource(q))
+    builder.Connect(hold.get_output_port(), station.diagram.GetInputPort(f"{name}.position"))
+    width = builder.AddSystem(ConstantVectorSource([0.05]))
+    builder.Connect(width.get_output_port(), station.diagram.GetInputPort(f"{name}.gripper_width"))
+    contacts = builder.AddSystem(make_contact_log(station))
+    for port in ("contact_results", "query_object", "body_poses"):
+        builder.Connect(station.diagram.GetOutputPort(port), contacts.GetInputPort(port))
+    simulator = Simulator(builder.Build())
+    context = simulator.get_mutable_context()
+    plant = station.plant
+    plant.SetPositions(plant.GetMyContextFromRoot(context), station.arms[name].model, q)
+    simulator.AdvanceTo(0.12)
+    episodes = arm_self_contacts(contacts.arm_pairs(contacts.GetMyContextFromRoot(context)))
+    if not folded:
+        assert episodes == []
+        return
+    pairs = {tuple(sorted(e["bodies"])) for e in episodes}
+    assert ("body", "torso_lift_link") in pairs  # the gripper's body on the torso's link
+    assert all("torso_lift_link" in p for p in pairs) and all(
+        e["arms"] == [name, name] for e in episodes)
+    body = next(e for e in episodes if sorted(e["bodies"]) == ["body", "torso_lift_link"])
+    assert body["episodes"] == 1 and body["samples"] >= 2  # 0.05 s apart: one contact

@@ -315,3 +315,17 @@ def test_bench_progress_counts_runs_and_estimates_the_rest():
     progress.count(1, 4, "runs", "bench e2e")
     assert stream.getvalue().splitlines()[-1] == \
         "[bench e2e] 1/4 runs done in 0:30, ~1:30 left"
+
+
+def test_arm_self_contacts_merge_a_pairs_samples_into_episodes():
+    from rearrange_drake.report import EPISODE_GAP, arm_self_contacts
+    samples = [(1.0, "tiago", "body", "tiago", "torso_lift_link"),
+               (1.05, "tiago", "body", "tiago", "torso_lift_link"),
+               (1.05, "ur3", "left_finger", "ur3", "upper_arm_link"),
+               (1.05 + 2 * EPISODE_GAP, "tiago", "body", "tiago", "torso_lift_link")]
+    out = {tuple(e["bodies"]): e for e in arm_self_contacts(samples)}
+    assert out[("body", "torso_lift_link")] == {
+        "arms": ["tiago", "tiago"], "bodies": ["body", "torso_lift_link"], "t_first_s": 1.0,
+        "t_last_s": round(1.05 + 2 * EPISODE_GAP, 3), "samples": 3, "episodes": 2}
+    assert out[("left_finger", "upper_arm_link")]["episodes"] == 1
+    assert arm_self_contacts([]) == []

@@ -47,6 +47,8 @@ def summarize(cases: list[dict]) -> dict:
         "collision_push_mm_max": max((c["collision_push_mm"] for c in cases), default=math.nan),
         "collisions_per_10_objects": (10 * sum(c.get("collisions", 0) for c in cases) / n
                                       if n else math.nan),
+        # arms touching themselves or each other (report.arm_self_contacts): no plan means one
+        "arm_self_contacts_total": sum(c.get("arm_self_contacts", 0) for c in cases),
         "untidied_without_reason_total": sum(c.get("untidied_without_reason", 0)
                                              for c in cases),
         "objects_without_goal": sum(c["no_goal"] for c in cases),

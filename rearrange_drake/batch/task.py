@@ -45,6 +45,7 @@ def figures(report, wall_s: float, case: str, setup: str) -> dict:
         "bystander_disturbance_mm": mm(totals["bystander_disturbance_m_max"]),
         "collisions": totals["collisions"],
         "collision_push_mm": mm(totals["collision_push_m_max"]),
+        "arm_self_contacts": totals["arm_self_contacts"],
         "end": report.ending, "exit_status": report.exit_status,
         "sim_s": round(report.sim_time_s, 3), "wall_s": round(wall_s, 2),
         "realtime_factor": round(report.realtime_factor or 0.0, 3),
