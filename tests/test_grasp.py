@@ -232,8 +232,8 @@ def test_the_contact_log_sees_an_arm_touching_itself(folded):
         assert episodes == []
         return
     pairs = {tuple(sorted(e["bodies"])) for e in episodes}
-    assert ("body", "torso_lift_link") in pairs  # the gripper's body on the torso's link
-    assert all("torso_lift_link" in p for p in pairs) and all(
-        e["arms"] == [name, name] for e in episodes)
-    body = next(e for e in episodes if sorted(e["bodies"]) == ["body", "torso_lift_link"])
+    torso, gripper = f"{name}::torso_lift_link", f"{name}_gripper::body"
+    assert (torso, gripper) in pairs  # the gripper's body on the torso's link
+    assert all(torso in p for p in pairs) and all(e["arms"] == [name, name] for e in episodes)
+    body = next(e for e in episodes if sorted(e["bodies"]) == [torso, gripper])
     assert body["episodes"] == 1 and body["samples"] >= 2  # 0.05 s apart: one contact

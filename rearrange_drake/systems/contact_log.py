@@ -31,7 +31,8 @@ class ContactSamples(SharedValue):
     edges: tuple = ()  # ((t, arm, object, x, y), ...) the update before a contact, and after
     touching: frozenset = frozenset()  # (arm, object) pairs in contact at the last update
     last: tuple = ()  # (t, {object: (x, y)}) at the last update
-    arm_pairs: tuple = ()  # ((t, arm, body, arm, body), ...) arm bodies touching each other
+    arm_pairs: tuple = ()  # ((t, arm, body, arm, body), ...) arm bodies touching each other,
+    # by scoped name
 
 
 def make_contact_log(station, period: float = PERIOD) -> "ArmContactLog":
@@ -116,7 +117,8 @@ class ArmContactLog(LeafSystem):
             ContactSamples(samples, edges, frozenset(found), (t, where), arm_samples))
 
     def _name(self, body_index: int) -> str:
-        return self._plant.get_body(BodyIndex(body_index)).name()
+        """The body's scoped name ("tiago_gripper::body"): a gripper's body is just "body"."""
+        return self._plant.get_body(BodyIndex(body_index)).scoped_name().get_full()
 
     def _one_gripper(self, a: int, b: int) -> bool:
         grippers = self._gripper_bodies
