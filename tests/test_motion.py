@@ -253,6 +253,24 @@ def test_a_transit_that_folds_the_fingers_into_the_arm_is_not_preferred(ur3):
         assert ur3.gripper_clearance(plan.q_above) >= SELF_CLEARANCE
 
 
+def test_a_move_differential_ik_follows_folded_is_not_tracked(ur3):
+    # random_ur3_2 of the dense tables: a phone's IK chain kept the UR3's links 47 mm off its
+    # gripper, but differential IK, following the same poses at full pace, turned the elbow
+    # over (0.34 -> -2.01) and set the phone down with the fingers against the upper arm;
+    # tracks passed it (the pose was followed), and the next move's transit began folded.
+    from rearrange_drake.motion.jaws import SELF_CLEARANCE
+    q_seed = np.array([0.437, -1.256, 1.735, -2.051, -1.571, -4.276])
+    move = Move(0, "cell phone", "ur3", (-0.26, 0.04, 4.28842), (-0.17262, -0.15926, 1.57079),
+                False)
+    g = move_geometry(move.label, move.pick, move.place)
+    plan = next(p for p in move_jaw_plans(move.label, move.pick, move.place, ur3, q_seed, g)
+                if abs(p.q_above[5] + 3.989) < 0.01)  # the jaw plan the run took
+    assert ur3.gripper_clearance(plan.q_above) >= SELF_CLEARANCE
+    assert not tracks(ur3, _schedule(move, g, plan, 0.0, 1.0, ur3))
+    chosen = schedule_move(move, ur3, 0.0, q_seed)
+    assert chosen.tracked  # slower, or by another plan, it keeps clear
+
+
 def test_a_crossing_the_lift_cannot_lift_enough_rises_higher(tiago):
     # From above a cup TIAGo has just set down (its torso at the top already) to above a
     # remote on another branch: with the torso raised as far as it goes the crossing still

@@ -185,7 +185,10 @@ def tracks(arm, schedule: MoveSchedule) -> bool:
     open loop), stays within TRACK_TOLERANCE and TRACK_ANGLE_TOLERANCE of the schedule at its
     checkpoints (the jaws closing and opening, the end), and within TRACK_PATH_TOLERANCE of
     it everywhere in between (looked at every LAG_CHECK_STEPS steps: what the planner checked
-    for clearance is the commanded path). Bounded by the schedule's duration."""
+    for clearance is the commanded path), its links never within SELF_CLEARANCE of its gripper
+    (looked at as often: the pose can be followed on a branch the IK chain never took, folded
+    onto the fingers; test_motion: test_a_move_differential_ik_follows_folded_is_not_tracked).
+    Bounded by the schedule's duration."""
     params = diff_ik_parameters(arm)
     poses = schedule.pose_trajectory()
     checks = sorted({*schedule.width_times[1:], schedule.end})
@@ -196,8 +199,9 @@ def tracks(arm, schedule: MoveSchedule) -> bool:
             q_next = arm.diff_ik_step(q, poses.GetPose(t), params)
             q = q if q_next is None else q_next  # stuck: the integrator holds its joints
             steps += 1
-            if steps % LAG_CHECK_STEPS == 0 and _lag(arm, q, poses.GetPose(t))[0] > \
-                    TRACK_PATH_TOLERANCE:
+            if steps % LAG_CHECK_STEPS == 0 and (
+                    _lag(arm, q, poses.GetPose(t))[0] > TRACK_PATH_TOLERANCE
+                    or arm.gripper_clearance(q) < SELF_CLEARANCE):
                 return False
         position, angle = _lag(arm, q, poses.GetPose(check))
         if position > TRACK_TOLERANCE or angle > TRACK_ANGLE_TOLERANCE:
