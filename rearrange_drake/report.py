@@ -289,17 +289,8 @@ def collisions(touches, records, objects, edges=()) -> list[dict]:
     before a contact began, or after it ended) just before it to the one just after it, or,
     without edges, from its first sample to its last."""
     names = {o["name"]: o["class"] for o in objects}
-    episodes: dict = {}
-    for t, arm, name, x, y in touches:
-        if name not in names:
-            continue
-        runs = episodes.setdefault((arm, name), [])
-        if runs and t - runs[-1]["t_last"] <= EPISODE_GAP:
-            runs[-1]["t_last"] = t
-            runs[-1]["samples"] += 1
-        else:
-            runs.append({"t_first": t, "t_last": t, "samples": 1, "xy": (x, y)})
-        runs[-1]["xy_last"] = (x, y)
+    episodes = _episodes(((arm, name), t, (x, y)) for t, arm, name, x, y in touches
+                         if name in names)
     out = []
     for (arm, name), runs in episodes.items():
         hits = [e for e in runs if not _explained(e, arm, names[name], records)]
@@ -312,21 +303,33 @@ def collisions(touches, records, objects, edges=()) -> list[dict]:
     return out
 
 
+def _episodes(samples) -> dict:
+    """key -> its episodes in time order, from samples (key, t, xy) in time order: runs of a
+    key's samples no more than EPISODE_GAP apart, each {t_first, t_last, samples, xy (at the
+    first sample), xy_last}."""
+    episodes: dict = {}
+    for key, t, xy in samples:
+        runs = episodes.setdefault(key, [])
+        if runs and t - runs[-1]["t_last"] <= EPISODE_GAP:
+            runs[-1]["t_last"] = t
+            runs[-1]["samples"] += 1
+        else:
+            runs.append({"t_first": t, "t_last": t, "samples": 1, "xy": xy})
+        runs[-1]["xy_last"] = xy
+    return episodes
+
+
 def arm_self_contacts(arm_pairs) -> list[dict]:
     """The arms' contacts with themselves and each other (no plan means one: a park or a
     transit that folds the gripper into the arm, two arms meeting): per pair of bodies, its
-    episodes (samples (t, arm, body, arm, body) EPISODE_GAP apart at most) merged into the
-    first and last time and the number of samples."""
-    out: dict = {}
-    for t, arm_a, body_a, arm_b, body_b in arm_pairs:
-        key = (arm_a, body_a, arm_b, body_b)
-        e = out.setdefault(key, {"arms": [arm_a, arm_b], "bodies": [body_a, body_b],
-                                 "t_first_s": _r(t, 3), "t_last_s": _r(t, 3), "samples": 0,
-                                 "episodes": 0})
-        if e["samples"] == 0 or t - e["t_last_s"] > EPISODE_GAP:
-            e["episodes"] += 1
-        e["t_last_s"], e["samples"] = _r(t, 3), e["samples"] + 1
-    return list(out.values())
+    episodes (_episodes of the samples (t, arm, body, arm, body)) merged into the first and
+    last time and the number of samples."""
+    episodes = _episodes(((arm_a, body_a, arm_b, body_b), t, None)
+                         for t, arm_a, body_a, arm_b, body_b in arm_pairs)
+    return [{"arms": [arm_a, arm_b], "bodies": [body_a, body_b],
+             "t_first_s": _r(runs[0]["t_first"], 3), "t_last_s": _r(runs[-1]["t_last"], 3),
+             "samples": sum(e["samples"] for e in runs), "episodes": len(runs)}
+            for (arm_a, body_a, arm_b, body_b), runs in episodes.items()]
 
 
 def _pushed(episode: dict, edges) -> float:
