@@ -50,6 +50,7 @@ from rearrange_drake.robots import ARM_KINDS, GRIPPER, ArmKind
 from rearrange_drake.scenario import Scenario
 from rearrange_drake.scene import CameraModel
 from rearrange_drake.sensor_noise import run_draws
+from rearrange_drake.systems.camera_scene import add_camera_scene
 from rearrange_drake.systems.sensor import SensorModel
 
 OBJECT_DROP_CLEARANCE = 5e-4  # objects start this far above the table, never inside it
@@ -221,7 +222,8 @@ def make_station(scenario: Scenario, meshcat: Meshcat | None = None) -> Station:
     arms, objects, labels, truth = add_world(plant, scenario)
     plant.Finalize()
     _add_arm_drivers(builder, plant, arms, scenario.simulation.time_step)
-    camera, X_WC, X_WC_true = _add_camera(builder, scene_graph, scenario)
+    camera, X_WC, X_WC_true = _add_camera(builder, add_camera_scene(builder, plant, scene_graph),
+                                          scenario)
     _export_world_ports(builder, plant, scene_graph)
     visualizer = None
     if meshcat is not None:
@@ -279,7 +281,8 @@ def _add_gripper_driver(builder, plant: MultibodyPlant, arm: "Arm", dt: float) -
 
 
 def _add_camera(builder, scene_graph: SceneGraph, scenario: Scenario):
-    """The top-down RgbdSensor (VTK renderer) where the camera really is, the scenario's
+    """The top-down RgbdSensor (VTK renderer in `scene_graph`, the camera's own: see
+    systems/camera_scene.py) where the camera really is, the scenario's
     camera model over it (systems/sensor.py; none for the `none` preset), and the exported
     ports; (sensor, X_WC as calibrated, X_WC true)."""
     scene_graph.AddRenderer("vtk", MakeRenderEngineVtk(RenderEngineVtkParams()))

@@ -30,8 +30,10 @@ ALLOWED = {
     "execution": GROUND | {"planning", "motion"},
     "systems": GROUND | ALGORITHMS,
 }
-# Single modules a room may import beyond its rooms: the station's camera model is a system.
-ALLOWED_MODULES = {"station": {"rearrange_drake.systems.sensor"}}
+# Single modules a room may import beyond its rooms: the station's camera model and the
+# camera's own scene graph are systems.
+ALLOWED_MODULES = {"station": {"rearrange_drake.systems.sensor",
+                               "rearrange_drake.systems.camera_scene"}}
 # Imports of the package's own modules inside functions: only where they keep a command's
 # start-up short (the CLI builds every benchmark's parser).
 LAZY_OK = {"cli", "bench", "batch", "__main__"}

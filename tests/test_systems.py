@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import VectorLogSink
@@ -73,6 +74,37 @@ def test_joint_command_selector_picks_its_source():
     np.testing.assert_array_equal(selector.GetOutputPort("position").Eval(context), [1, 2])
     selector.GetInputPort("use_joint_command").FixValue(context, AbstractValue.Make(True))
     np.testing.assert_array_equal(selector.GetOutputPort("position").Eval(context), [3, 4])
+
+
+def test_the_camera_scene_renders_what_the_plant_holds():
+    """The renderer lives in the camera's own SceneGraph, posed from the plant only when the
+    camera renders (systems/camera_scene.py): the plant's SceneGraph has none, and an object
+    moved in the plant's context is drawn where it now is, its label and depth with it."""
+    station = make_station(load_scenario(ROOT / "scenarios" / "cutlery_ur3.yaml",
+                                         ["camera.noise=none"]))
+    assert station.scene_graph.RendererCount() == 0
+    context = station.diagram.CreateDefaultContext()
+    plant_context = station.plant.GetMyContextFromRoot(context)
+    camera = station.camera_model()
+    name = next(iter(station.objects))
+    body = station.object_body(name)
+
+    def mask_centre_and_depth():
+        labels = np.array(station.diagram.GetOutputPort("camera.label_image").Eval(
+            context).data)[..., 0]
+        depth = np.array(station.diagram.GetOutputPort("camera.depth_image").Eval(
+            context).data)[..., 0]
+        v, u = np.nonzero(labels == int(body.index()))
+        return np.array([u.mean(), v.mean()]), float(depth[v, u][depth[v, u] > 0].min())  # its top
+
+    centre, depth = mask_centre_and_depth()
+    X_WO = station.plant.EvalBodyPoseInWorld(plant_context, body)
+    lift = RigidTransform(X_WO.rotation(), X_WO.translation() + [0.04, 0.03, 0.05])
+    station.plant.SetFreeBodyPose(plant_context, body, lift)
+    moved_centre, moved_depth = mask_centre_and_depth()
+    expected = camera.project(lift.translation()) - camera.project(X_WO.translation())
+    np.testing.assert_allclose(moved_centre - centre, expected, atol=1.5)
+    assert moved_depth == pytest.approx(depth - 0.05, abs=0.001)
 
 
 @pytest.mark.slow
