@@ -24,7 +24,7 @@ from rearrange_drake.motion.jaws import (APPROACH, ARM_TABLE_CLEARANCE, CARRY, F
 from rearrange_drake.motion.reach import Reach
 from rearrange_drake.motion.schedule import _schedule, schedule_move, tracks
 from rearrange_drake.motion.transit import (TRANSIT_CLEARANCE, TRANSIT_HEIGHT, TRANSIT_SINK,
-                                            crossing_sink, transit_waypoints)
+                                            crossing_sink, held_up, transit_waypoints)
 from rearrange_drake.scene import Move
 from rearrange_drake.systems.diff_ik import make_diff_ik
 
@@ -285,6 +285,38 @@ def test_a_crossing_the_lift_cannot_lift_enough_rises_higher(tiago):
     lowest = min(tiago.grasp_pose((1 - u) * q0 + u * q1).translation()[2]
                  for q0, q1 in zip(crossing, crossing[1:]) for u in np.linspace(0, 1, 41))
     assert lowest > TRANSIT_Z - TRANSIT_SINK
+
+
+def _lowest_corner(arm, q0, q1):
+    """The open gripper's lowest bottom corner (fingers' outer edges) along a joint line."""
+    corners = [[x, y, 0.0] for x in (-0.011, 0.011) for y in (-0.0525, 0.0525)]
+    return min(min(X.multiply(np.array(c))[2] for c in corners)
+               for X in (arm.grasp_pose((1 - u) * q0 + u * q1) for u in np.linspace(0, 1, 41)))
+
+
+def test_a_crossing_that_tilts_the_gripper_down_is_held_up(tiago):
+    # random_both_3 of the dense tables: TIAGo had set a spoon down with differential IK
+    # leaving its wrist past the working limits, so no IK step rose from there; the transit
+    # took the low pose as its floor, and the crossing over the table, the gripper tilted 23
+    # degrees, hung a finger 8.7 cm above the table through a row of cups 9 cm tall (two
+    # knocked over). Now the torso lifts the arm straight up where IK cannot, the sink is
+    # measured at the gripper's lowest corner on every leg, and the crossing keeps the
+    # fingers 2 cm over the tallest object.
+    q_from = np.array([0.288, 1.611, 1.091, -0.509, 2.254, -2.05, 0.51, -1.402])
+    q_to = np.array([0.241, 1.445, 0.671, 1.35, 1.892, -0.609, 1.202, -0.55])
+    assert q_from[2] > tiago.upper[2] - tiago.margins[2]  # past its working limit
+    tallest = max(cls.height() for cls in load_catalogue().values())
+    waypoints = transit_waypoints(tiago, q_from, q_to, TRANSIT_Z)
+    crossing = waypoints[1:-1]
+    assert min(_lowest_corner(tiago, q0, q1) for q0, q1 in zip(crossing, crossing[1:])) > \
+        TABLE_HEIGHT + tallest + 0.02
+    # A leg whose line tilts the gripper down gets via waypoints that hold it up.
+    high = np.array([0.34, 1.611, 1.091, -0.509, 2.254, -2.05, 0.51, -1.402])
+    across = np.array([0.311, 1.452, 0.683, 1.37, 1.88, -0.626, 1.222, -0.542])
+    assert crossing_sink(tiago, high, across) > 2 * TRANSIT_SINK
+    legs = [high, *held_up(tiago, high, across, TRANSIT_Z), across]
+    assert len(legs) > 2
+    assert all(crossing_sink(tiago, q0, q1) <= TRANSIT_SINK for q0, q1 in zip(legs, legs[1:]))
 
 
 def test_a_transit_rises_only_to_clear_the_tallest_object(tiago):

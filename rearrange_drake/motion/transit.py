@@ -7,7 +7,8 @@ import numpy as np
 from pydrake.math import RigidTransform
 
 from rearrange_drake.models import load_catalogue
-from rearrange_drake.motion.arm_model import solve_ik
+from rearrange_drake.robots import GRIPPER
+from rearrange_drake.motion.arm_model import solve_ik, top_down_rotation
 from rearrange_drake.motion.jaws import CHECK_STEP, MAX_JOINT_STEP
 
 TRANSIT_SINK = 0.03  # m the fingertips may sink below a crossing's lower end, in joint space
@@ -34,20 +35,29 @@ def transit_waypoints(arm, q_now, q_target, z: float) -> list:
     sinks more than TRANSIT_SINK below z (the lift at its top, or no lift), both ends rise
     RAISE_STEP higher and it is tried again, up to MAX_TRANSIT_RAISE; the one that sinks
     least is taken
-    (test_motion: test_a_crossing_the_lift_cannot_lift_enough_rises_higher)."""
+    (test_motion: test_a_crossing_the_lift_cannot_lift_enough_rises_higher). A crossing that
+    still sinks too far is then held up at its lowest point by via waypoints (held_up). Sink
+    is measured at the gripper's lowest corner, not at the fingertips' centre: a gripper
+    tilted on the way hangs one finger lower."""
     best = None
     for extra in np.arange(0.0, MAX_TRANSIT_RAISE + 1e-9, RAISE_STEP):  # bounded
         high = _crossing(arm, q_now, q_target, z + float(extra))
-        # How far the fingertips go below z (or below the lower end, where a rise stopped
-        # short of z) anywhere along the crossing.
-        floor = min(z, *(arm.grasp_pose(q).translation()[2] for q in high))
-        sink = max(floor - _lowest(arm, q0, q1) for q0, q1 in zip(high, high[1:]))
+        # How far the gripper goes below z (or below a leg's lower end, where a rise stopped
+        # short of z) anywhere along the crossing; per leg: a rise that stopped low at one
+        # end does not excuse the legs between the raised waypoints.
+        sink = max(_leg_floor(arm, q0, q1, z) - _lowest(arm, q0, q1)
+                   for q0, q1 in zip(high, high[1:]))
         if best is None or sink < best[0]:
             best = (sink, high)
         if sink <= TRANSIT_SINK:
             break
+    high = best[1]
+    if best[0] > TRANSIT_SINK:
+        high = [high[0]] + [q for q0, q1 in zip(high, high[1:])
+                            for q in held_up(arm, q0, q1, _leg_floor(arm, q0, q1, z),
+                                             MAX_VIA_DEPTH) + [q1]]
     waypoints = [np.asarray(q_now, float)]
-    for q in best[1]:
+    for q in high:
         if np.max(np.abs(q - waypoints[-1])) > 1e-6:
             waypoints.append(q)
     return waypoints + [np.asarray(q_target, float)]  # at least two, even when already there
@@ -75,19 +85,69 @@ def _crossing(arm, q_now, q_target, z: float) -> list:
 CROSSING_SAMPLES = 20  # points checked along a crossing's joint-space line
 
 
+MAX_VIA_DEPTH = 3  # held_up's halvings of a sagging leg: at most 7 via waypoints a leg
+
+# The open gripper's bottom corners in the grasp frame (fingertips' centre; y the closing
+# axis): the fingers' outer edges, where a tilted gripper hangs lowest.
+_OPEN_HALF_SPAN = GRIPPER.stroke / 2 + GRIPPER.finger_size[1]
+_BOTTOM_CORNERS = np.array([[x, y, 0.0] for x in (-GRIPPER.finger_size[0] / 2,
+                                                 GRIPPER.finger_size[0] / 2)
+                            for y in (-_OPEN_HALF_SPAN, _OPEN_HALF_SPAN)])
+
+
+def _leg_floor(arm, q0, q1, z: float) -> float:
+    """The height a leg's gripper should keep to: z, or the leg's lower end if lower."""
+    return min(z, _bottom(arm, q0), _bottom(arm, q1))
+
+
+def _bottom(arm, q) -> float:
+    """The height of the open gripper's lowest bottom corner at q (the grasp frame's height
+    when the gripper points straight down)."""
+    X = arm.grasp_pose(np.asarray(q, float))
+    return float(np.min(_BOTTOM_CORNERS @ X.rotation().matrix()[2] + X.translation()[2]))
+
+
 def crossing_sink(arm, q0, q1) -> float:
-    """How far the grasp frame sinks below the lower of its two ends along the joint-space
-    line from q0 to q1 (sampled)."""
-    ends = min(arm.grasp_pose(np.asarray(q, float)).translation()[2] for q in (q0, q1))
+    """How far the gripper's lowest corner sinks below the lower of its two ends along the
+    joint-space line from q0 to q1 (sampled)."""
+    ends = min(_bottom(arm, q) for q in (q0, q1))
     return max(0.0, ends - _lowest(arm, q0, q1))
 
 
 def _lowest(arm, q0, q1) -> float:
-    """The grasp frame's lowest height along the joint-space line from q0 to q1 (sampled,
-    the ends included)."""
+    """The gripper's lowest corner's lowest height along the joint-space line from q0 to q1
+    (sampled, the ends included)."""
+    return _lowest_sample(arm, q0, q1)[0]
+
+
+def _lowest_sample(arm, q0, q1) -> tuple[float, np.ndarray]:
+    """(lowest corner height, the joints there) along the line from q0 to q1, sampled."""
     q0, q1 = np.asarray(q0, float), np.asarray(q1, float)
-    return min(arm.grasp_pose((1 - u) * q0 + u * q1).translation()[2]
-               for u in np.linspace(0.0, 1.0, CROSSING_SAMPLES))
+    return min(((_bottom(arm, q), q) for q in
+                ((1 - u) * q0 + u * q1 for u in np.linspace(0.0, 1.0, CROSSING_SAMPLES))),
+               key=lambda pair: pair[0])
+
+
+def held_up(arm, q0, q1, floor: float, depth: int = MAX_VIA_DEPTH) -> list:
+    """Via waypoints between q0 and q1 (not included) that keep the gripper's lowest corner
+    within TRANSIT_SINK of floor: where the line sinks more, the joints at its lowest sample
+    are lifted (IK seeded there, the gripper straight down at the same place and heading,
+    floor high) and both halves are checked in turn, at most `depth` halvings deep. A via IK
+    cannot reach, or one that does not sink less, is left out: the line stays as it is
+    (test_motion: test_a_crossing_that_tilts_the_gripper_down_is_held_up)."""
+    lowest, q_low = _lowest_sample(arm, q0, q1)
+    if floor - lowest <= TRANSIT_SINK or depth <= 0:
+        return []
+    X = arm.grasp_pose(q_low)
+    heading = X.rotation().matrix()[:2, 1]  # the closing axis's direction over the table
+    yaw = math.atan2(heading[1], heading[0])
+    via = solve_ik(arm, RigidTransform(top_down_rotation(yaw),
+                                       [*X.translation()[:2], floor]), q_low)
+    if via is None or max(floor - _lowest(arm, q0, via), floor - _lowest(arm, via, q1)) >= \
+            floor - lowest:
+        return []
+    return (held_up(arm, q0, via, floor, depth - 1) + [via]
+            + held_up(arm, via, q1, floor, depth - 1))
 
 
 def _risen(arm, q, z: float) -> np.ndarray:
@@ -104,5 +164,14 @@ def _risen(arm, q, z: float) -> np.ndarray:
         if q_next is None or np.max(np.abs(q_next - q)) > MAX_JOINT_STEP:
             break
         q = q_next
+    short = z - float(arm.grasp_pose(q).translation()[2])
+    if short > 1e-4 and arm.kind.lift_joint:
+        # The chain stopped short (an arm left by differential IK past its working limits has
+        # no IK step from there): a lift rises straight up without moving the other joints.
+        # A crossing from the low pose swept TIAGo's fingers through a row of cups
+        # (test_motion: test_a_crossing_that_tilts_the_gripper_down_is_held_up).
+        k = arm.plant.GetJointByName(arm.kind.lift_joint, arm.model).position_start()
+        q = q.copy()
+        q[k] = min(arm.upper[k] - arm.margins[k], q[k] + short)
     return q
 
