@@ -27,8 +27,13 @@ from rearrange_drake.geometry import yaw_error
 from rearrange_drake.imagination.matching import assign
 from rearrange_drake.models import load_catalogue
 
-REPORT_VERSION = 5  # 4: SI keys with units, one record per object, endings, tolerances;
-# 5: the arms' contacts with themselves and each other (arm_self_contacts)
+REPORT_VERSION = 6  # 4: SI keys with units, one record per object, endings, tolerances;
+# 5: the arms' contacts with themselves and each other (arm_self_contacts); 6: an object is
+# within tolerance only upright (tolerances.tilt_rad)
+# An object tilted further from upright than this is not in place, wherever it lies: a cup
+# knocked upside down onto its goal slot had its position and yaw within tolerance
+# (test_report: test_an_upturned_object_on_its_slot_is_not_within_tolerance).
+UPRIGHT_TOLERANCE = 0.05  # rad
 SCHEMA_PATH = Path(__file__).with_name("report.schema.json")
 
 ENDINGS = {  # ending.name -> what it means
@@ -188,7 +193,8 @@ def object_records(objects, goal, execution, plan, last_observation, tolerance,
             row.update(goal=pose2(s.xy, s.yaw), position_error_m=_r(e_pos),
                        yaw_error_rad=_r(e_yaw),
                        within_tolerance=bool(e_pos <= tolerance.position_tolerance and
-                                             e_yaw <= tolerance.yaw_tolerance))
+                                             e_yaw <= tolerance.yaw_tolerance and
+                                             final["tilt_rad"] <= UPRIGHT_TOLERANCE))
         mine = [r for r, name in zip(execution.records, owners) if name == o["name"]]
         row["moved_m"] = _r(math.hypot(final["xyz_m"][0] - o["initial"]["xyz_m"][0],
                                        final["xyz_m"][1] - o["initial"]["xyz_m"][1]))
@@ -207,8 +213,10 @@ def object_records(objects, goal, execution, plan, last_observation, tolerance,
 
 
 def _off(row) -> str:
+    tilt = row["final"]["tilt_rad"]
     return (f"{1000 * row['position_error_m']:.1f} mm and {row['yaw_error_rad']:.3f} rad "
-            f"from its goal")
+            f"from its goal" + (f", tilted {tilt:.2f} rad from upright"
+                                if tilt > UPRIGHT_TOLERANCE else ""))
 
 
 def _status(row, goal, why, ending, execution, k, current, seen, tolerance, period):

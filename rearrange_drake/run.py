@@ -21,9 +21,10 @@ from rearrange_drake.execution.state import Phase
 from rearrange_drake.models import TABLE_HEIGHT
 from rearrange_drake.progress import Progress
 from rearrange_drake.rearrangement import Rearrangement, add_rearrangement
-from rearrange_drake.report import (REPORT_VERSION, RunReport, capture_record, ending_of, ending_record,
-                                    execution_record, goal_record, object_pose_record,
-                                    object_records, robot_records, totals_record, versions)
+from rearrange_drake.report import (REPORT_VERSION, UPRIGHT_TOLERANCE, RunReport, capture_record,
+                                    ending_of, ending_record, execution_record, goal_record,
+                                    object_pose_record, object_records, robot_records,
+                                    totals_record, versions)
 from rearrange_drake.scenario import Scenario, max_duration_for
 from rearrange_drake.station import Station, make_station
 from rearrange_drake.systems.contact_log import make_contact_log
@@ -163,7 +164,7 @@ def _report_data(scenario, station, plant_context, initial_poses, captures, goal
         "versions": versions(),
         "ending": ending_record(ending, execution, goal, cap, rows),
         "tolerances": {"position_m": ex_spec.position_tolerance,
-                       "yaw_rad": ex_spec.yaw_tolerance},
+                       "yaw_rad": ex_spec.yaw_tolerance, "tilt_rad": UPRIGHT_TOLERANCE},
         "simulation": {"time_step_s": scenario.simulation.time_step,
                        "max_duration_s": cap,
                        "max_duration_automatic": scenario.simulation.max_duration <= 0,

@@ -10,7 +10,7 @@ import pytest
 from rearrange_drake.batch.runs import build_runs
 from rearrange_drake.bench.e2e import _summary, random_table, run_case
 from rearrange_drake.execution.state import MoveRecord
-from rearrange_drake.report import SCHEMA_PATH, move_owners
+from rearrange_drake.report import SCHEMA_PATH, UPRIGHT_TOLERANCE, move_owners
 from rearrange_drake.run import run_scenario
 from rearrange_drake.scenario import load_scenario, scenario_from_dict
 
@@ -32,7 +32,7 @@ def test_cutlery_is_tidied_within_tolerance(tmp_path):
     assert saved["simulation"]["simulated_s"] < 0.5 * saved["simulation"]["max_duration_s"]
     tol = scenario.execution
     assert saved["tolerances"] == {"position_m": tol.position_tolerance,
-                                   "yaw_rad": tol.yaw_tolerance}
+                                   "yaw_rad": tol.yaw_tolerance, "tilt_rad": UPRIGHT_TOLERANCE}
     ex = saved["execution"]
     for obj in saved["objects"]:
         assert obj["within_tolerance"] and obj["status"] == "within_tolerance", obj["name"]

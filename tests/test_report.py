@@ -105,6 +105,18 @@ def _three_objects():
     return objects, obs, goal, plan, ex
 
 
+def test_an_upturned_object_on_its_slot_is_not_within_tolerance():
+    # random_both_3 of the dense tables: a cup knocked over, then carried upside down onto
+    # its slot, was counted tidy on its position and yaw alone.
+    objects, obs, goal, plan, ex = _three_objects()
+    objects[0]["final"] = {**objects[0]["final"], "tilt_rad": 3.1407}
+    fork = next(r for r in object_records(objects, goal, ex, plan, obs, TOL, "done")
+                if r["name"] == "fork_0")
+    assert fork["position_error_m"] <= TOL.position_tolerance and not fork["within_tolerance"]
+    assert fork["status"] == "out_of_tolerance"
+    assert "tilted 3.14 rad from upright" in fork["reason"]
+
+
 def test_each_object_says_whether_it_is_within_tolerance_and_why_not():
     objects, obs, goal, plan, ex = _three_objects()
     rows = {r["name"]: r for r in object_records(objects, goal, ex, plan, obs, TOL,
@@ -215,7 +227,7 @@ def _data() -> dict:
             "versions": {"rearrange_drake": "0", "drake": "1", "python": "3", "numpy": "2"},
             "ending": {"name": "time_limit", "reason": "the 30 s limit came", "exit_status": 3,
                        "left": ["knife_0"], "out_of_reach": ["apple_0"]},
-            "tolerances": {"position_m": 0.005, "yaw_rad": 0.02},
+            "tolerances": {"position_m": 0.005, "yaw_rad": 0.02, "tilt_rad": 0.05},
             "simulation": {"simulated_s": 30.0, "max_duration_s": 30.0,
                            "max_duration_automatic": False, "realtime_factor": None},
             "wall_time_s": 12.0, "robots": [{"name": "ur3", "kind": "ur3"}],
