@@ -74,12 +74,17 @@ def _crossing(arm, q_now, q_target, z: float) -> list:
     high = [_risen(arm, q_now, z), _risen(arm, q_target, z)]
     sink = crossing_sink(arm, *high) if arm.kind.lift_joint else 0.0
     if sink > TRANSIT_SINK:
-        k = arm.plant.GetJointByName(arm.kind.lift_joint, arm.model).position_start()
-        raised = [q.copy() for q in high]
-        for q in raised:
-            q[k] = min(arm.upper[k] - arm.margins[k], q[k] + sink)
-        high = [high[0], *raised, high[1]]
+        high = [high[0], *(_lifted(arm, q, sink) for q in high), high[1]]
     return high
+
+
+def _lifted(arm, q, rise: float) -> np.ndarray:
+    """q with the arm's lift joint raised by `rise` (as far as its limit less its margin
+    lets it): the gripper straight up, the other joints as they are."""
+    k = arm.plant.GetJointByName(arm.kind.lift_joint, arm.model).position_start()
+    q = np.array(q, float)
+    q[k] = min(arm.upper[k] - arm.margins[k], q[k] + rise)
+    return q
 
 
 CROSSING_SAMPLES = 20  # points checked along a crossing's joint-space line
@@ -170,8 +175,6 @@ def _risen(arm, q, z: float) -> np.ndarray:
         # no IK step from there): a lift rises straight up without moving the other joints.
         # A crossing from the low pose swept TIAGo's fingers through a row of cups
         # (test_motion: test_a_crossing_that_tilts_the_gripper_down_is_held_up).
-        k = arm.plant.GetJointByName(arm.kind.lift_joint, arm.model).position_start()
-        q = q.copy()
-        q[k] = min(arm.upper[k] - arm.margins[k], q[k] + short)
+        q = _lifted(arm, q, short)
     return q
 
