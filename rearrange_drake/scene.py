@@ -154,6 +154,8 @@ class Move:
     neighbours: tuple = ()  # ((label, (x, y, yaw)), ...): the others where they stand then
     grasp_slide: float = 0.0  # m the grasp point is slid along the object's x axis from the
     # class's (motion.grasp.grasp_slides): where a neighbour stands in a finger's way
+    grasp_raise: float = 0.0  # m the fingertips close above their height on the object
+    # (motion.grasp.highest_raise): over a lower neighbour in a finger's way
 
 
 @dc.dataclass(frozen=True)

@@ -16,7 +16,9 @@ from rearrange_drake.models import TABLE_HEIGHT, load_catalogue
 from rearrange_drake.motion.arm_model import make_arm_model, solve_top_down
 from rearrange_drake.motion.grasp import (closing_yaw, fingertip_height, grasp_point_xy,
                                           MAX_COM_OFFSET, centre_of_mass_x, grasp_slides,
-                                          grip_width)
+                                          grip_width, highest_raise)
+from rearrange_drake.motion.jaws import jaw_opening
+from rearrange_drake.motion.schedule import JAW_MOVE_TIME
 from rearrange_drake.robots import GRIPPER
 from rearrange_drake.scenario import scenario_from_dict
 from rearrange_drake.station import base_pose, make_station
@@ -38,9 +40,10 @@ def _waypoints(arm, start_xyz, end_xyz, yaw, q_seed, n=4):
     return qs
 
 
-def _one_object(robot, label, xy, yaw_deg, slide=0.0):
+def _one_object(robot, label, xy, yaw_deg, slide=0.0, raised=0.0):
     """A station with one arm and one object, the arm's control plant, the object's class and
-    yaw, its grasp point (slid `slide` along it), a point 12 cm above it and IK there."""
+    yaw, its grasp point (slid `slide` along it, the fingertips `raised`), a point 12 cm above
+    it and IK there."""
     scenario = scenario_from_dict({"robots": [robot],
                                    "objects": [{"label": label, "xy": xy, "yaw_deg": yaw_deg}]})
     station = make_station(scenario)
@@ -49,32 +52,42 @@ def _one_object(robot, label, xy, yaw_deg, slide=0.0):
     cls = load_catalogue()[label]
     yaw = np.radians(yaw_deg)
     gxy = grasp_point_xy(cls, xy, yaw, slide)
-    grasp = [gxy[0], gxy[1], TABLE_HEIGHT + fingertip_height(cls)]
+    grasp = [gxy[0], gxy[1], TABLE_HEIGHT + fingertip_height(cls, raised)]
     above = [gxy[0], gxy[1], grasp[2] + 0.12]
     q_above = solve_top_down(arm, above, closing_yaw(yaw), arm.home)
     assert q_above is not None
     return station, spec, arm, cls, yaw, grasp, above, q_above
 
 
-@pytest.mark.parametrize("robot,label,xy,yaw_deg,slide", [
-    (UR3, "fork", [0.0, -0.12], 20.0, 0.0),
-    (UR3, "cell phone", [0.10, -0.10], 90.0, 0.0),
-    (TIAGO, "apple", [0.0, 0.12], 0.0, 0.0),
-    (TIAGO, "remote", [-0.10, 0.10], 135.0, 0.0),
-    (UR3, "spoon", [0.0, -0.12], 20.0, 0.0),
-    (UR3, "knife", [0.05, -0.10], 60.0, 0.0),
-    (TIAGO, "spoon", [-0.05, 0.10], 135.0, 0.0),
+@pytest.mark.parametrize("robot,label,xy,yaw_deg,slide,raised", [
+    (UR3, "fork", [0.0, -0.12], 20.0, 0.0, 0.0),
+    (UR3, "cell phone", [0.10, -0.10], 90.0, 0.0, 0.0),
+    (TIAGO, "apple", [0.0, 0.12], 0.0, 0.0, 0.0),
+    (TIAGO, "remote", [-0.10, 0.10], 135.0, 0.0, 0.0),
+    (UR3, "spoon", [0.0, -0.12], 20.0, 0.0, 0.0),
+    (UR3, "knife", [0.05, -0.10], 60.0, 0.0, 0.0),
+    (TIAGO, "spoon", [-0.05, 0.10], 135.0, 0.0, 0.0),
+    (UR3, "book", [0.0, -0.12], 90.0, 0.0, 0.0),
     # Grasps slid as far as they go (motion.grasp.grasp_slides: 2 cm off the centre of mass; 3
     # cm off, the phone drags its far end on the table).
-    (UR3, "fork", [0.0, -0.12], 20.0, -0.01),
-    (UR3, "cell phone", [0.10, -0.10], 90.0, -0.02),
-    (TIAGO, "remote", [-0.10, 0.10], 135.0, 0.02),
+    (UR3, "fork", [0.0, -0.12], 20.0, -0.01, 0.0),
+    (UR3, "cell phone", [0.10, -0.10], 90.0, -0.02, 0.0),
+    (TIAGO, "remote", [-0.10, 0.10], 135.0, 0.02, 0.0),
+    # Grasps raised as far as they go (motion.grasp.highest_raise: MIN_RAISED_PINCH left on
+    # the grip box's side), over a fork lying against the object.
+    (UR3, "book", [0.0, -0.12], 90.0, 0.0, "highest"),
+    (TIAGO, "mouse", [-0.10, 0.10], 135.0, 0.0, "highest"),
+    (UR3, "banana", [0.0, -0.12], 60.0, 0.0, "highest"),
 ], ids=["ur3-fork", "ur3-cell_phone", "tiago-apple", "tiago-remote", "ur3-spoon", "ur3-knife",
-        "tiago-spoon", "ur3-fork-slid", "ur3-cell_phone-slid", "tiago-remote-slid"])
+        "tiago-spoon", "ur3-book", "ur3-fork-slid", "ur3-cell_phone-slid", "tiago-remote-slid",
+        "ur3-book-raised", "tiago-mouse-raised", "ur3-banana-raised"])
 @pytest.mark.slow
-def test_gripper_lifts_object_without_slip(robot, label, xy, yaw_deg, slide):
+def test_gripper_lifts_object_without_slip(robot, label, xy, yaw_deg, slide, raised):
+    if raised == "highest":
+        raised = highest_raise(load_catalogue()[label], slide)
+        assert raised > 0.01
     station, spec, arm, cls, yaw, grasp, above, q_above = _one_object(robot, label, xy, yaw_deg,
-                                                                      slide)
+                                                                      slide, raised)
     assert slide in grasp_slides(cls)
     lifted = [grasp[0], grasp[1], grasp[2] + LIFT]
     down = _waypoints(arm, above, grasp, closing_yaw(yaw), q_above)
@@ -90,8 +103,11 @@ def test_gripper_lifts_object_without_slip(robot, label, xy, yaw_deg, slide):
     times += [t_end]
     qs = [arm.home, q_above] + down + [down[-1]] + up + [up[-1]]
     q_traj = PiecewisePolynomial.FirstOrderHold(times, np.array(qs).T)
-    width = PiecewisePolynomial.ZeroOrderHold([0.0, t_close, t_end + 1],
-                                              np.array([[GRIPPER.stroke, 0.0, 0.0]]))
+    # The jaws as the executor drives them (motion.schedule): open to the pick's opening, then
+    # closed over JAW_MOVE_TIME; a jump shut from the full stroke throws a book out of them.
+    opening = jaw_opening(label, (xy[0], xy[1], yaw), slide=slide)
+    width = PiecewisePolynomial.FirstOrderHold([0.0, t_close, t_close + JAW_MOVE_TIME, t_end + 1],
+                                               np.array([[opening, opening, 0.0, 0.0]]))
 
     builder = DiagramBuilder()
     builder.AddSystem(station.diagram)

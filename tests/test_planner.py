@@ -182,6 +182,37 @@ def test_a_grasp_slides_along_a_phone_whose_neighbour_blocks_a_finger(ur3):
     assert move.place == (-0.15, -0.2, 0.0)
 
 
+def test_a_grasp_is_raised_over_a_lower_neighbour_against_it(ur3):
+    """A fork lying against a book's long side, its goal where the book stands: at the
+    fingertips' own height a finger would come down on the fork at every slide (the grasp
+    closed on nothing three rounds running on a dense table), so the book's fingertips rise
+    just over the fork (its height plus PALM_MARGIN, leaving MIN_RAISED_PINCH on the book's
+    side), the book goes first and the fork follows onto its spot. A remote is too low to
+    close on above a fork: its grasp is not raised, its move stays a blocked one."""
+    from rearrange_drake.motion.grasp import MIN_RAISED_PINCH, fingertip_height, highest_raise
+    from rearrange_drake.planning.planner import PALM_MARGIN, _blocked_grips, grip_choice
+    book = observed(0, "book", (0.0, -0.15), 0.0)
+    fork = observed(1, "fork", (0.0, -0.15 + 0.0375 + 0.012 + 0.002), 0.0)  # 2 mm off it
+    at_fork = [("fork", (fork.xy[0], fork.xy[1], 0.0))]
+    assert all(gripper_blocked("book", (0.0, -0.15, s), at_fork, pick_floor("book", s), s)
+               for s in (0.0, 0.01, -0.01))
+    slots = [GoalSlot("book", (-0.15, -0.27), 0.0), GoalSlot("fork", (0.0, -0.15), 0.0)]
+    obs, goal = scene([book, fork], slots, [0, 1])
+    moves = make_plan(obs, goal, Reach([ur3])).moves
+    assert [m.label for m in moves] == ["book", "fork"]
+    cls = load_catalogue()["book"]
+    rise = load_catalogue()["fork"].height() + PALM_MARGIN - fingertip_height(cls)
+    assert moves[0].grasp_raise == pytest.approx(rise, abs=1e-6)
+    assert rise <= highest_raise(cls) + 1e-9  # the fingers still close on its top 5 mm
+    assert cls.height() - fingertip_height(cls, moves[0].grasp_raise) >= MIN_RAISED_PINCH - 2e-6
+    assert not gripper_blocked("book", moves[0].pick, at_fork, pick_floor("book"), 0.0,
+                               moves[0].grasp_raise)
+    assert moves[1].grasp_raise == 0.0 and not _blocked_grips(moves, obs)
+    remote = (0.0, -0.15, 0.0)
+    beside = [("fork", (0.0, -0.15 + 0.0225 + 0.012 + 0.002, 0.0))]
+    assert grip_choice("remote", remote, (-0.15, -0.27, 0.0), beside, []) is None
+
+
 def test_a_move_the_gripper_cannot_come_down_clear_for_is_found(ur3):
     """A phone and a fork lying side by side, touching: whichever goes first, a finger comes
     down on the other at every grasp slide (the grasp may fail). That move is found

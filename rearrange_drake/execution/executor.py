@@ -235,8 +235,9 @@ class Executor:
         model = self.arms[move.arm]
         q_now = r.arms[move.arm].q
         schedule = schedule_move(move, model, 0.0, q_now)
-        if schedule is None and move.grasp_slide:  # the planner checked the arm's reach at
-            move = dc.replace(move, grasp_slide=0.0)  # the class's grasp point, not slid
+        if schedule is None and (move.grasp_slide or move.grasp_raise):  # the planner
+            # checked the arm's reach at the class's grasp point, not slid or raised
+            move = dc.replace(move, grasp_slide=0.0, grasp_raise=0.0)
             schedule = schedule_move(move, model, 0.0, q_now)
         if schedule is None:  # the planner's IK found it, this one does not: say so, skip it
             # and the moves that depend on it this round (the object's later ones start where
@@ -252,7 +253,7 @@ class Executor:
         record = MoveRecord(ex.round, move.object_index, move.label, move.arm, move.buffer,
                             t, schedule.end, None, tuple(map(tuple, schedule.path_xy)),
                             tuple(move.pick), tuple(move.place), tracked=schedule.tracked,
-                            grasp_slide=move.grasp_slide)
+                            grasp_slide=move.grasp_slide, grasp_raise=move.grasp_raise)
         region = work_region([*points, *schedule.path_xy])
         busy = Busy(move.arm, schedule.end, schedule.t_lift, len(ex.records), region, schedule)
         ex = ex.with_command(move.arm, command)

@@ -52,6 +52,7 @@ class MoveRecord:
     waited: float = 0.0  # s the move was held at its checkpoints for the arm to arrive
     tracked: bool = True  # its schedule is one differential IK follows (motion.schedule.tracks)
     grasp_slide: float = 0.0  # m the grasp point was slid along the object (scene.Move)
+    grasp_raise: float = 0.0  # m the fingertips were raised on it (scene.Move)
 
 
 @dc.dataclass(frozen=True)

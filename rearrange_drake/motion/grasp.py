@@ -17,10 +17,11 @@ FINGERTIP_CLEARANCE = 0.003  # fingertips stop this far above the table (m)
 FINGER_REACH_BELOW_GRASP = 0.02  # fingertips go this far below the grasp height on tall objects
 
 
-def fingertip_height(cls: ObjectClass) -> float:
+def fingertip_height(cls: ObjectClass, raised: float = 0.0) -> float:
     """Height of the fingertips above the table: low enough to pinch flat objects, high enough
-    that the palm clears tall ones."""
-    return max(FINGERTIP_CLEARANCE, cls.grasp.height - FINGER_REACH_BELOW_GRASP)
+    that the palm clears tall ones; `raised` m higher for a grasp raised over a lower
+    neighbour (highest_raise)."""
+    return max(FINGERTIP_CLEARANCE, cls.grasp.height - FINGER_REACH_BELOW_GRASP) + raised
 
 
 def grasp_point_xy(cls: ObjectClass, xy, yaw: float, slide: float = 0.0) -> np.ndarray:
@@ -96,6 +97,24 @@ def grasp_slides(cls: ObjectClass) -> tuple[float, ...]:
                                                          + 1e-9) + 1)]
     return (0.0, *(s for step in steps for s in (step, -step)
                    if abs(gx + s - com) <= reach + 1e-9 and _box_at(cls, s) is not None))
+
+
+MIN_RAISED_PINCH = 0.005  # m of its grip box's side a grasp raised over a neighbour still
+# closes on: test_grasp's lift of a book held by its top 5 mm and of a banana and a mouse
+# raised 12 mm all come up level (a remote held by its top 3 mm turns 0.6 degrees in the jaws)
+
+
+def highest_raise(cls: ObjectClass, slide: float = 0.0) -> float:
+    """How far the fingertips may be raised above fingertip_height(cls) and still close
+    MIN_RAISED_PINCH on the side of the grip box at `slide` (0 for an object with none there:
+    a cup or a fruit is already grasped high). A grasp raised so lets the fingers pass over a
+    neighbour lower than the object: a book's fingers over a fork lying against it (test_planner:
+    test_a_grasp_is_raised_over_a_lower_neighbour_against_it)."""
+    box = next((b for b in grip_boxes(cls) if abs(cls.grasp.xy[0] + slide - b.xyz[0])
+                <= b.size[0] / 2), None)
+    if box is None:
+        return 0.0
+    return max(0.0, box.xyz[2] + box.size[2] / 2 - MIN_RAISED_PINCH - fingertip_height(cls))
 
 
 def grip_width(cls: ObjectClass, slide: float = 0.0) -> float:

@@ -76,11 +76,14 @@ class HeldBox:
         return RigidTransform(top_down_rotation(math.pi / 2 + flip), self.grasp_xyz).inverse()
 
 
-def held_box(label: str, slide: float = 0.0) -> HeldBox:
+def held_box(label: str, slide: float = 0.0, raised: float = 0.0) -> HeldBox:
+    """The box of a `label` object held at its grasp point slid `slide` along it, the
+    fingertips `raised` above their height (motion.grasp.highest_raise)."""
     cls = load_catalogue()[label]
     lo, hi = cls.bounds()
     return HeldBox(np.array(lo), np.array(hi),
-                   np.array([cls.grasp.xy[0] + slide, cls.grasp.xy[1], fingertip_height(cls)]))
+                   np.array([cls.grasp.xy[0] + slide, cls.grasp.xy[1],
+                             fingertip_height(cls, raised)]))
 
 
 def held_clearance(arm, q, X_WG: RigidTransform, held: HeldBox, flip: float) -> float:
@@ -161,25 +164,26 @@ class MoveGeometry:
 
 
 def move_geometry(label: str, pick, place, table_height: float | None = None,
-                  slide: float = 0.0) -> MoveGeometry:
+                  slide: float = 0.0, raised: float = 0.0) -> MoveGeometry:
     """Where a move of a `label` object from pick to place ((x, y, yaw) each) takes the
     fingertips, over a table top at table_height (None: the nominal TABLE_HEIGHT; the
     observed one, where the world's table is not the nominal one), the grasp slid `slide`
-    along the object (motion.grasp.grasp_slides; the same at both ends: it is held there)."""
+    along the object (motion.grasp.grasp_slides; the same at both ends: it is held there) and
+    the fingertips `raised` over a lower neighbour (motion.grasp.highest_raise)."""
     cls = load_catalogue()[label]
     pick_xy = grasp_point_xy(cls, pick[:2], pick[2], slide)
     place_xy = grasp_point_xy(cls, place[:2], place[2], slide)
     top = TABLE_HEIGHT if table_height is None else table_height
-    return MoveGeometry(pick_xy, place_xy, top + fingertip_height(cls),
+    return MoveGeometry(pick_xy, place_xy, top + fingertip_height(cls, raised),
                         lfd_path(pick_xy, place_xy), carry_height(pick_xy, place_xy))
 
 
 def move_jaw_plans(label: str, pick, place, arm, q_seed, g: MoveGeometry, neighbours=(),
-                   slide: float = 0.0):
-    """jaw_plans for the move of geometry g (neighbours: see jaw_plans; slide: the grasp's,
-    as g was made with)."""
+                   slide: float = 0.0, raised: float = 0.0):
+    """jaw_plans for the move of geometry g (neighbours: see jaw_plans; slide and raised: the
+    grasp's, as g was made with)."""
     return jaw_plans(pick[2], place[2], arm, [*g.pick_xy, g.z], [*g.place_xy, g.z], g.path,
-                     q_seed, APPROACH, g.carry, held_box(label, slide), neighbours)
+                     q_seed, APPROACH, g.carry, held_box(label, slide, raised), neighbours)
 
 
 def plan_move(label: str, pick, place, arm, q_seed) -> tuple[MoveGeometry, JawPlan | None]:
@@ -202,14 +206,15 @@ def finger_footprints(label: str, pose, opening: float, slide: float = 0.0) -> l
             for side in (-1.0, 1.0)]
 
 
-def palm_footprint(label: str, pose, slide: float = 0.0) -> tuple[np.ndarray, float]:
+def palm_footprint(label: str, pose, slide: float = 0.0,
+                   raised: float = 0.0) -> tuple[np.ndarray, float]:
     """Corners (4, 2) of the gripper palm's footprint over a `label` object at pose (x, y, yaw)
-    as it grasps it (slid `slide` along it), and the height (above the table) of the palm's
-    underside then."""
+    as it grasps it (slid `slide` along it, the fingertips `raised`), and the height (above
+    the table) of the palm's underside then."""
     cls = load_catalogue()[label]
     centre = grasp_point_xy(cls, pose[:2], pose[2], slide)
     return (obb_corners(centre, GRIPPER.palm_size[:2], pose[2]),
-            fingertip_height(cls) + GRIPPER.palm_above_fingertips)
+            fingertip_height(cls, raised) + GRIPPER.palm_above_fingertips)
 
 
 def jaw_opening(label: str, pose, others=(), slide: float = 0.0) -> float:

@@ -140,9 +140,11 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
     none followed, the first plan at the slowest pace, marked untracked. Plans that keep the
     arm's links LINK_CLEARANCE off the move's neighbours go before all others, whatever their
     pace (test_motion: test_a_move_keeps_the_arms_links_off_its_neighbours)."""
-    g = move_geometry(move.label, move.pick, move.place, move.table_height, move.grasp_slide)
+    g = move_geometry(move.label, move.pick, move.place, move.table_height, move.grasp_slide,
+                      move.grasp_raise)
     plans = list(itertools.islice(move_jaw_plans(move.label, move.pick, move.place, arm,
-                                                 q_seed, g, move.neighbours, move.grasp_slide),
+                                                 q_seed, g, move.neighbours, move.grasp_slide,
+                                                 move.grasp_raise),
                                   MAX_ROLLOUTS))
     # Those whose transit there keeps the arm's links off its gripper first (folded back, the
     # fingers jam against the upper arm), then those that keep the arm's links off the

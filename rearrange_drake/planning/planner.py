@@ -7,13 +7,14 @@ buffers for cycles); each move goes to an arm that reaches both its pick and its
 
 import dataclasses as dc
 import math
+from typing import NamedTuple
 
 import numpy as np
 
 from rearrange_drake.geometry import obb_corners, obbs_overlap, yaw_error
 from rearrange_drake.models import TABLE_SIZE, load_catalogue
 from rearrange_drake.motion.grasp import (RELEASE_MARGIN, fingertip_height, grasp_slides,
-                                          grip_width)
+                                          grip_width, highest_raise)
 from rearrange_drake.motion.jaws import (finger_footprints, jaw_opening, palm_footprint,
                                          release_opening)
 from rearrange_drake.motion.reach import Reach
@@ -155,20 +156,52 @@ def palm_clear(labels: dict):
     at the set-down (test_planner: test_fingers_that_would_land_on_a_neighbour_wait_...)."""
     def clear(name, frm, to, where) -> bool:
         others = [(labels[other], at) for other, at in where.items() if other != name]
-        return grip_slide(labels[name], frm, to, others, others) is not None
+        return grip_choice(labels[name], frm, to, others, others) is not None
     return clear
 
 
-def grip_slide(label: str, pick, place, at_pick, at_place) -> float | None:
-    """The grasp slide (motion.grasp.grasp_slides, 0 first) at which the gripper comes down on
-    a `label` object at pick clear of at_pick ((label, pose) pairs), its jaws as narrow as they
-    open there, and sets it down at place clear of at_place, closed on it; None if at none."""
+class Grip(NamedTuple):
+    """Where the fingers close on an object: the grasp point slid `slide` m along it
+    (motion.grasp.grasp_slides), the fingertips `raised` m above their height
+    (motion.grasp.highest_raise)."""
+    slide: float = 0.0
+    raised: float = 0.0
+
+
+def grip_choice(label: str, pick, place, at_pick, at_place) -> Grip | None:
+    """The grip at which the gripper comes down on a `label` object at pick clear of at_pick
+    ((label, pose) pairs), its jaws as narrow as they open there, and sets it down at place
+    clear of at_place, closed on it; None if at none. Slides are tried in turn (0 first), each
+    at the fingertips' own height first, then raised just over the neighbours in the fingers'
+    way where the object is tall enough (a book's fingers over a fork lying against it:
+    test_planner: test_a_grasp_is_raised_over_a_lower_neighbour_against_it)."""
     cls = load_catalogue()[label]
     for slide in grasp_slides(cls):
-        if not (gripper_blocked(label, pick, at_pick, pick_floor(label, slide), slide) or
-                gripper_blocked(label, place, at_place, grip_width(cls, slide), slide)):
-            return slide
+        ends = ((pick, at_pick, pick_floor(label, slide)),
+                (place, at_place, grip_width(cls, slide)))
+        raises = [0.0]
+        over = max(_raise_over(label, pose, others, opening, slide)
+                   for pose, others, opening in ends)
+        if 0.0 < over <= highest_raise(cls, slide) + 1e-9:
+            raises.append(over + 1e-6)  # a micrometre over: clear of gripper_blocked's bound
+        for raised in raises:
+            if not any(gripper_blocked(label, pose, others, opening, slide, raised)
+                       for pose, others, opening in ends):
+                return Grip(slide, raised)
     return None
+
+
+def _raise_over(label: str, pose, others, opening: float, slide: float) -> float:
+    """How far the fingertips must rise for the fingers, coming down on a `label` object at
+    pose, to pass over every neighbour (others: (label, pose) pairs) whose footprint they
+    overlap (gripper_blocked's margin); 0 where none is in their way."""
+    catalogue = load_catalogue()
+    fingers = finger_footprints(label, pose, opening, slide)
+    heights = [catalogue[other].height() for other, at in others
+               if any(obbs_overlap(f, _footprint(other, at), 0.0) for f in fingers)]
+    if not heights:
+        return 0.0
+    return max(0.0, max(heights) + PALM_MARGIN - fingertip_height(catalogue[label]))
 
 
 def palm_fits(moves, standing=()) -> bool:
@@ -191,28 +224,30 @@ def pick_floor(label: str, slide: float = 0.0) -> float:
     return grip_width(load_catalogue()[label], slide) + RELEASE_MARGIN
 
 
-def gripper_blocked(label: str, pose, others, opening: float, slide: float = 0.0) -> bool:
+def gripper_blocked(label: str, pose, others, opening: float, slide: float = 0.0,
+                    raised: float = 0.0) -> bool:
     """Whether the gripper, coming down on a `label` object at pose (x, y, yaw) with its jaws
-    `opening` apart (the grasp slid `slide` along it), meets one of others ((label, pose)
+    `opening` apart (the grasp slid `slide` along it, the fingertips `raised`), meets one of
+    others ((label, pose)
     pairs): the palm's footprint overlaps one taller than its underside (less PALM_MARGIN),
     or a finger's overlaps the footprint of one taller than the fingertips come down to (less
     PALM_MARGIN: the fingers of a grasp on a cup, 4 cm up, pass over a fork beside it;
     test_planner: test_fingers_pass_over_a_neighbour_lower_than_the_fingertips)."""
     catalogue = load_catalogue()
-    fingertips = fingertip_height(catalogue[label])
+    fingertips = fingertip_height(catalogue[label], raised)
     taller = [(other, at) for other, at in others
               if catalogue[other].height() > fingertips - PALM_MARGIN]
-    return palm_blocked(label, pose, others, slide) or any(
+    return palm_blocked(label, pose, others, slide, raised) or any(
         obbs_overlap(finger, _footprint(other, at), 0.0)
         for finger in finger_footprints(label, pose, opening, slide) for other, at in taller)
 
 
-def palm_blocked(label: str, pose, others, slide: float = 0.0) -> bool:
+def palm_blocked(label: str, pose, others, slide: float = 0.0, raised: float = 0.0) -> bool:
     """Whether the palm, coming down on a `label` object at pose (x, y, yaw) (the grasp slid
-    `slide` along it), meets one of others ((label, pose) pairs): its footprint overlaps one
-    taller than the palm's underside (less PALM_MARGIN)."""
+    `slide` along it, the fingertips `raised`), meets one of others ((label, pose) pairs): its
+    footprint overlaps one taller than the palm's underside (less PALM_MARGIN)."""
     catalogue = load_catalogue()
-    palm, underside = palm_footprint(label, pose, slide)
+    palm, underside = palm_footprint(label, pose, slide, raised)
     return any(catalogue[other].height() > underside - PALM_MARGIN
                and obbs_overlap(palm, _footprint(other, at), 0.0) for other, at in others)
 
@@ -238,15 +273,16 @@ def _with_arms(order_moves, labels, by_name, turned, reach) -> tuple[list, tuple
 
 
 def _with_openings(moves, observation) -> list:
-    """Each move's grasp slide (grip_slide: 0 where the fingers' way down is clear or no
-    slide clears it) and jaw openings, narrowed beside the objects standing around its pick
+    """Each move's grip (grip_choice: the class's own where the fingers' way down is clear or
+    no grip clears it) and jaw openings, narrowed beside the objects standing around its pick
     when it starts and around its place when it lets go, and those objects (Move.neighbours:
     the arm keeps its links off them where it can)."""
     out = []
     for move, standing in _replayed(moves, observation):
         others = [_footprint(label, pose) for label, pose in standing]
-        slide = grip_slide(move.label, move.pick, move.place, standing, standing) or 0.0
-        out.append(dc.replace(move, grasp_slide=slide,
+        slide, raised = grip_choice(move.label, move.pick, move.place, standing,
+                                    standing) or Grip()
+        out.append(dc.replace(move, grasp_slide=slide, grasp_raise=raised,
                               opening=jaw_opening(move.label, move.pick, others, slide),
                               release=release_opening(move.label, move.place, others, slide),
                               neighbours=tuple(standing)))
@@ -255,9 +291,9 @@ def _with_openings(moves, observation) -> list:
 
 def _blocked_grips(moves, observation) -> set:
     """The objects (indices) one of whose moves finds the gripper's way down blocked at every
-    grasp slide (grip_slide None)."""
+    grip (grip_choice None)."""
     return {move.object_index for move, standing in _replayed(moves, observation)
-            if grip_slide(move.label, move.pick, move.place, standing, standing) is None}
+            if grip_choice(move.label, move.pick, move.place, standing, standing) is None}
 
 
 def _replayed(moves, observation):
