@@ -29,7 +29,8 @@ from rearrange_drake.models import load_catalogue
 
 REPORT_VERSION = 7  # 4: SI keys with units, one record per object, endings, tolerances;
 # 5: the arms' contacts with themselves and each other (arm_self_contacts); 6: an object is
-# within tolerance only upright (tolerances.tilt_rad); 7: each move's grasp_raise_m
+# within tolerance only upright (tolerances.tilt_rad); 7: each move's grasp_raise_m and
+# whether it was a push (pushed)
 # An object tilted further from upright than this is not in place, wherever it lies: a cup
 # knocked upside down onto its goal slot had its position and yaw within tolerance
 # (test_report: test_an_upturned_object_on_its_slot_is_not_within_tolerance).
@@ -276,6 +277,7 @@ def move_records(records, objects) -> list[dict]:
                     "grasped": r.grasped, "tracked": r.tracked,
                     "grasp_slide_m": _r(r.grasp_slide),
                     "grasp_raise_m": _r(r.grasp_raise),
+                    "pushed": r.push,
                     "pick": pose2(r.pick[:2], r.pick[2]) if len(r.pick) == 3 else None,
                     "place": pose2(r.place[:2], r.place[2]) if len(r.place) == 3 else None})
     return out

@@ -156,6 +156,8 @@ class Move:
     # class's (motion.grasp.grasp_slides): where a neighbour stands in a finger's way
     grasp_raise: float = 0.0  # m the fingertips close above their height on the object
     # (motion.grasp.highest_raise): over a lower neighbour in a finger's way
+    push: bool = False  # not a grasp: the closed jaws push the object from pick to place
+    # along its length (motion.push), freeing a grasp its neighbour blocks (buffer is True)
 
 
 @dc.dataclass(frozen=True)

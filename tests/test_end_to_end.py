@@ -105,6 +105,40 @@ outputs: {replay: false}
     assert report.exit_status == 0
 
 
+@pytest.mark.slow
+def test_a_fork_against_a_phone_is_pushed_apart_then_both_tidied(tmp_path):
+    """A fork lying against a phone's long side (1 mm apart), both askew: no grasp of either
+    fits beside the other, so the first move pushes one along its length (motion.push); the
+    next capture sees them apart and the second round tidies both, with no unplanned
+    contact and the other object left where it lay."""
+    path = tmp_path / "pair.yaml"
+    path.write_text("""
+name: fork_against_phone
+robots: [{kind: ur3, base_xyz: [0.0, -0.42, 0.75], base_yaw_deg: 90}]
+objects:
+  - {label: cell phone, xy: [0.05, -0.12], yaw_deg: 35}
+  - {label: fork, xy: [0.0222, -0.0803], yaw_deg: 35}
+  - {label: spoon, xy: [-0.2, -0.1], yaw_deg: 70}
+camera: {noise: none}
+outputs: {replay: false}
+""")
+    report = run_scenario(load_scenario(path), tmp_path / "out")
+    saved = json.loads((tmp_path / "out" / "report.json").read_text())
+    jsonschema.validate(saved, SCHEMA)
+    assert saved["ending"]["name"] == "done" and report.exit_status == 0
+    assert all(o["within_tolerance"] for o in saved["objects"])
+    moves = saved["execution"]["moves"]
+    first = moves[0]
+    assert first["pushed"] and first["grasped"] is None and first["round"] == 1
+    assert all(not m["pushed"] and m["grasped"] for m in moves[1:])
+    assert saved["execution"]["collisions"] == [] and saved["execution"]["grasp_retries"] == 0
+    other = "fork" if first["class"] == "cell phone" else "cell phone"
+    seen = [{o["class"]: o["xy_m"] for o in c["objects"]}
+            for c in saved["perception"]["captures"][:2]]
+    assert math.dist(seen[0][other], seen[1][other]) < 0.002  # the push left it lying
+    assert math.dist(seen[1][first["class"]], first["place"]["xy_m"]) < 0.003  # pushed there
+
+
 def test_a_move_record_names_the_object_it_carried():
     record = MoveRecord(1, 0, "fork", "ur3", False, 0.0, 5.0, True, (), (0.10, 0.20, 0.0),
                         (-0.20, 0.00, 1.0))

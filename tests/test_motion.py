@@ -558,3 +558,27 @@ def test_a_move_keeps_the_arms_links_off_its_neighbours(ur3):
     chosen = schedule_move(dc.replace(move, neighbours=(cup,)), ur3, 0.0, ur3.home)
     (used,) = [p for p in with_cup if np.allclose(p.q_above, chosen.q_above)]
     assert used.link_clearance >= LINK_CLEARANCE
+
+
+def test_a_push_schedule_slides_the_object_along_its_length(ur3):
+    """A push (scene.Move.push) of a phone 5 cm along its length: the jaws stay closed; the
+    fingertips come down PUSH_GAP behind its -x end to PUSH_HEIGHT, slide along its axis
+    until it stands at the place, and rise; differential IK follows it."""
+    from rearrange_drake.motion.push import PUSH_GAP, PUSH_HEIGHT, pusher_xy
+    from rearrange_drake.motion.schedule import schedule_push
+    pick = (0.05, -0.15, 0.3)
+    place = (0.05 + 0.05 * math.cos(0.3), -0.15 + 0.05 * math.sin(0.3), 0.3)
+    move = Move(0, "cell phone", "ur3", pick, place, True, opening=0.0, release=0.0,
+                push=True)
+    s = schedule_push(move, ur3, 0.0, ur3.home)
+    assert s is not None and s.tracked and s.widths == [0.0]
+    xyz = np.array([p.translation() for p in s.poses])
+    low = np.flatnonzero(np.isclose(xyz[:, 2], TABLE_HEIGHT + PUSH_HEIGHT, atol=1e-9))
+    assert xyz[:, 2].min() == pytest.approx(TABLE_HEIGHT + PUSH_HEIGHT)
+    cls = load_catalogue()["cell phone"]
+    start, end = pusher_xy(cls, pick, 1.0, 0.0), pusher_xy(cls, pick, 1.0, PUSH_GAP + 0.05)
+    assert np.allclose(xyz[low[0], :2], start) and np.allclose(xyz[low[-1], :2], end)
+    axis = np.array([math.cos(0.3), math.sin(0.3)])
+    slide = xyz[low[0]:low[-1] + 1, :2] - start  # along the phone's axis only
+    assert np.allclose(slide - np.outer(slide @ axis, axis), 0.0, atol=1e-9)
+    assert xyz[0, 2] == pytest.approx(xyz[-1, 2]) and xyz[0, 2] > xyz[low[0], 2] + 0.05

@@ -1,6 +1,7 @@
 """planning.planner: from an observation and a goal to a Plan (order, arms, jaw openings,
 what cannot move)."""
 
+import dataclasses as dc
 import math
 
 import pytest
@@ -215,8 +216,9 @@ def test_a_grasp_is_raised_over_a_lower_neighbour_against_it(ur3):
 
 def test_a_move_the_gripper_cannot_come_down_clear_for_is_found(ur3):
     """A phone and a fork lying side by side, touching: whichever goes first, a finger comes
-    down on the other at every grasp slide (the grasp may fail). That move is found
-    (_blocked_grips: make_plan defers it) and goes after the others, here a spoon's."""
+    down on the other at every grasp slide. That move is found (_blocked_grips: make_plan
+    defers it) and goes after the others, here a spoon's; there it becomes the push that
+    separates the two (test_a_fork_against_a_phones_side_is_pushed_clear_first)."""
     from rearrange_drake.planning.planner import _blocked_grips
     phone = observed(0, "cell phone", (0.05, -0.15), 0.0)
     fork = observed(1, "fork", (0.05, -0.1), 0.0)  # side against side
@@ -225,9 +227,43 @@ def test_a_move_the_gripper_cannot_come_down_clear_for_is_found(ur3):
              GoalSlot("spoon", (-0.2, -0.18), 0.0)]
     obs, goal = scene([phone, fork, spoon], slots, [0, 1, 2])
     moves = make_plan(obs, goal, Reach([ur3])).moves
-    assert [m.label for m in moves] == ["spoon", "fork", "cell phone"]
-    assert _blocked_grips(moves, obs) == {1}  # the fork's fingers land on the phone; the
-    # phone's way down is clear once the fork has gone
+    assert [(m.label, m.push) for m in moves] == [("spoon", False), ("cell phone", True)]
+    grasps = [dc.replace(m, push=False, place=goal.slots[m.object_index].xy + (0.0,))
+              for m in moves]  # as the grasp the push replaced would have been
+    assert _blocked_grips(grasps, obs) == {0}
+
+
+def test_a_fork_against_a_phones_side_is_pushed_clear_first(ur3):
+    """A fork lying against a phone's long side, both to be moved: at every grip a finger
+    comes down 5 mm or more onto the other object, so the round's first move of them is a
+    push (motion.push): the phone slid along its own length, the shortest distance after
+    which one of the two can be grasped clear, the closed fingers keeping off the fork on
+    the way. Both objects' moves wait for the next round's capture."""
+    from rearrange_drake.motion.push import MAX_PUSH, PUSH_STEP, push_clear
+    from rearrange_drake.planning.planner import grip_choice
+    phone = observed(0, "cell phone", (0.05, -0.15), 0.0)
+    fork = observed(1, "fork", (0.05, -0.15 + 0.035 + 0.013 + 0.001), 0.0)  # 1 mm off it
+    slots = [GoalSlot("cell phone", (-0.15, -0.25), 0.0), GoalSlot("fork", (0.2, -0.25), 0.0)]
+    obs, goal = scene([phone, fork], slots, [0, 1])
+    (push,) = make_plan(obs, goal, Reach([ur3])).moves
+    assert push.push and push.buffer and push.arm == "ur3"
+    moved = (push.place[0] - push.pick[0], push.place[1] - push.pick[1])
+    distance = math.hypot(*moved)
+    assert push.place[2] == push.pick[2]  # along its own x axis, not turned
+    assert abs(moved[1]) < 1e-9 and PUSH_STEP < distance <= MAX_PUSH + 1e-9
+    label, other = push.label, "fork" if push.label == "cell phone" else "cell phone"
+    standing = {"cell phone": (0.05, -0.15, 0.0), "fork": (fork.xy[0], fork.xy[1], 0.0)}
+    direction = math.copysign(1.0, moved[0])
+    assert push_clear(label, push.pick, direction, distance, [(other, standing[other])])
+    after = {**standing, label: push.place}
+    assert any(grip_choice(k, after[k], after[k], [(j, after[j]) for j in after if j != k], [])
+               is not None for k in after)
+    # A push one step shorter would free neither.
+    shorter = {**standing, label: (push.pick[0] + direction * (distance - PUSH_STEP),
+                                   push.pick[1], 0.0)}
+    assert all(grip_choice(k, shorter[k], shorter[k],
+                           [(j, shorter[j]) for j in shorter if j != k], []) is None
+               for k in shorter)
 
 
 def test_fingers_pass_over_a_neighbour_lower_than_the_fingertips():

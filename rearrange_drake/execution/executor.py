@@ -30,7 +30,7 @@ from rearrange_drake.execution.state import (EMPTY_GRASP, MAX_SETTLE, SETTLED_SP
                                              constant_width, due_checkpoint, hold_pose,
                                              still_busy, still_coming, transit)
 from rearrange_drake.models import TABLE_HEIGHT, load_catalogue
-from rearrange_drake.motion.schedule import schedule_move
+from rearrange_drake.motion.schedule import schedule_move, schedule_push
 from rearrange_drake.motion.transit import TRANSIT_HEIGHT, transit_waypoints
 from rearrange_drake.planning.order import independent_moves, regions_overlap, work_region
 from rearrange_drake.timing import StageTimer
@@ -234,7 +234,7 @@ class Executor:
         move is skipped (the next round replans it) if IK fails here after all."""
         model = self.arms[move.arm]
         q_now = r.arms[move.arm].q
-        schedule = schedule_move(move, model, 0.0, q_now)
+        schedule = (schedule_push if move.push else schedule_move)(move, model, 0.0, q_now)
         if schedule is None and (move.grasp_slide or move.grasp_raise):  # the planner
             # checked the arm's reach at the class's grasp point, not slid or raised
             move = dc.replace(move, grasp_slide=0.0, grasp_raise=0.0)
@@ -253,9 +253,11 @@ class Executor:
         record = MoveRecord(ex.round, move.object_index, move.label, move.arm, move.buffer,
                             t, schedule.end, None, tuple(map(tuple, schedule.path_xy)),
                             tuple(move.pick), tuple(move.place), tracked=schedule.tracked,
-                            grasp_slide=move.grasp_slide, grasp_raise=move.grasp_raise)
+                            grasp_slide=move.grasp_slide, grasp_raise=move.grasp_raise,
+                            push=move.push)
         region = work_region([*points, *schedule.path_xy])
-        busy = Busy(move.arm, schedule.end, schedule.t_lift, len(ex.records), region, schedule)
+        busy = Busy(move.arm, schedule.end, None if move.push else schedule.t_lift,
+                    len(ex.records), region, schedule)  # a push has no grasp to check
         ex = ex.with_command(move.arm, command)
         return dc.replace(ex, busy=ex.busy + (busy,), records=ex.records + (record,),
                           parked=tuple(a for a in ex.parked if a != move.arm))

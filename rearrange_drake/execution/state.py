@@ -53,6 +53,7 @@ class MoveRecord:
     tracked: bool = True  # its schedule is one differential IK follows (motion.schedule.tracks)
     grasp_slide: float = 0.0  # m the grasp point was slid along the object (scene.Move)
     grasp_raise: float = 0.0  # m the fingertips were raised on it (scene.Move)
+    push: bool = False  # pushed along its length with the jaws closed (scene.Move.push)
 
 
 @dc.dataclass(frozen=True)

@@ -9,12 +9,13 @@ import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.trajectories import PiecewisePolynomial, PiecewisePose
 
-from rearrange_drake.models import load_catalogue
+from rearrange_drake.models import TABLE_HEIGHT, load_catalogue
 from rearrange_drake.motion.arm_model import DIFF_IK_PERIOD, diff_ik_parameters, top_down_rotation
 from rearrange_drake.motion.grasp import RELEASE_MARGIN, grip_width
 from rearrange_drake.motion.jaws import (APPROACH, LINK_CLEARANCE, SEGMENTS, SELF_CLEARANCE,
                                          JawPlan, MoveGeometry, arc_fraction, jaw_opening,
-                                         move_geometry, move_jaw_plans)
+                                         jaw_plans, move_geometry, move_jaw_plans)
+from rearrange_drake.motion.push import PUSH_GAP, PUSH_HEIGHT, pusher_xy
 
 PLACE_CLEARANCE = 0.002  # released this much above where it was picked from the table
 SPEED = 0.5  # m/s the fingertips' peak speed: every segment is a minimum-jerk motion
@@ -167,6 +168,53 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
                     return schedule
     return dc.replace(_schedule(move, g, plans[0], t0, PACES[-1], arm), tracked=False) \
         if plans else None
+
+
+PUSH_PACE = 4.0  # a push's slide takes this many times a free motion's time: the object
+# slides along its neighbour at a few centimetres a second, not kicked
+
+
+def schedule_push(move, arm, t0: float, q_seed) -> MoveSchedule | None:
+    """A push move's (scene.Move.push) pose schedule from t0, the jaws closed throughout:
+    down PUSH_GAP behind the object's end to PUSH_HEIGHT (motion.push), along its length
+    until it stands at move.place, straight up again; the jaws across the object as for a
+    grasp. Of the jaw plans (IK along the whole of it, at most MAX_ROLLOUTS, the nearest
+    first), the first whose schedule differential IK follows at some pace (`tracks`), else
+    the first, untracked; None if IK fails (test_motion: test_a_push_schedule_slides_the_
+    object_along_its_length)."""
+    cls = load_catalogue()[move.label]
+    pick, place = np.asarray(move.pick, float), np.asarray(move.place, float)
+    axis = np.array([np.cos(pick[2]), np.sin(pick[2])])
+    distance = float(np.dot(place[:2] - pick[:2], axis))
+    direction = 1.0 if distance >= 0 else -1.0
+    start = pusher_xy(cls, move.pick, direction, 0.0)
+    end = pusher_xy(cls, move.pick, direction, PUSH_GAP + abs(distance))
+    z = (TABLE_HEIGHT if move.table_height is None else move.table_height) + PUSH_HEIGHT
+    path = np.array([start, end])
+    plans = list(itertools.islice(jaw_plans(pick[2], pick[2], arm, [*start, z], [*end, z], path,
+                                            q_seed, APPROACH, 0.0, None, move.neighbours),
+                                  MAX_ROLLOUTS))
+    plans.sort(key=lambda jaws: _reach_time(arm, q_seed, jaws.q_above))
+    for pace in PACES:  # bounded: len(PACES) x MAX_ROLLOUTS rollouts
+        for jaws in plans:
+            schedule = _push_schedule(jaws, start, end, z, t0, pace, path)
+            if tracks(arm, schedule):
+                return schedule
+    return dc.replace(_push_schedule(plans[0], start, end, z, t0, PACES[-1], path),
+                      tracked=False) if plans else None
+
+
+def _push_schedule(jaws: JawPlan, start, end, z: float, t0: float, pace: float,
+                   path: np.ndarray) -> MoveSchedule:
+    """The timed poses of a push (schedule_push) for jaw plan `jaws`; t_lift is the end: there
+    is no grasp to check."""
+    r = top_down_rotation(jaws.pick_yaw)
+    at = lambda xy, h: RigidTransform(r, [xy[0], xy[1], z + h])
+    keys, times = [at(start, APPROACH)], [t0]
+    _descend(keys, times, at(start, SET_DOWN_HEIGHT), at(start, 0.0), pace)
+    _straight(keys, times, at(end, 0.0), PUSH_PACE * _duration(keys[-1], at(end, 0.0), pace))
+    _straight(keys, times, at(end, APPROACH), _duration(keys[-1], at(end, APPROACH), pace))
+    return MoveSchedule(times, keys, [t0], [0.0], path, times[-1], jaws.q_above)
 
 
 TRANSIT_SAMPLES = 20  # joints checked along a transit's line for transit_self_clearance

@@ -18,7 +18,8 @@ from rearrange_drake.motion.grasp import (RELEASE_MARGIN, fingertip_height, gras
 from rearrange_drake.motion.jaws import (finger_footprints, jaw_opening, palm_footprint,
                                          release_opening)
 from rearrange_drake.motion.reach import Reach
-from rearrange_drake.planning.order import Item, interleave_arms, plan_order
+from rearrange_drake.motion.push import push_clear, push_distances, pushable_sides, pushed_pose
+from rearrange_drake.planning.order import Item, independent_moves, interleave_arms, plan_order
 from rearrange_drake.scene import Move, Plan, Tolerance
 
 def within_tolerance(obs_pose, goal_pose, label, tol: Tolerance) -> bool:
@@ -63,6 +64,7 @@ def make_plan(observation, goal, reach: Reach, tol: Tolerance = Tolerance()) -> 
     moves = _with_openings(moves, observation)
     if math.isfinite(observation.table_height):  # grasps and set-downs where the table is
         moves = [dc.replace(m, table_height=float(observation.table_height)) for m in moves]
+    moves = _pushed_apart(moves, observation, reach)
     unmovable += cannot + stuck + order_unmovable + _empty_slots(goal)
     return Plan(tuple(moves), observation.capture_id, tuple(sorted(unmovable)))
 
@@ -305,6 +307,82 @@ def _replayed(moves, observation):
         yield move, [(labels[k], tuple(pose)) for k, pose in where.items()
                      if k != move.object_index]
         where[move.object_index] = move.place
+
+
+def _pushed_apart(moves, observation, reach: Reach) -> list:
+    """The moves, the first whose gripper cannot come down clear at any grip (grip_choice
+    None where the objects then stand) replaced by a push that frees it (_freeing_push), if
+    one does: the object, or the neighbour in its fingers' way, slid along its own length
+    with the jaws closed (motion.push). The moves of both objects and those that depend on
+    the push go to the next round, planned from where the next capture sees them (test_planner:
+    test_a_fork_against_a_phones_side_is_pushed_clear_first). At most one push a round."""
+    where = {k: (o.xy[0], o.xy[1], o.yaw) for k, o in enumerate(observation.objects)}
+    labels = [o.label for o in observation.objects]
+    for k, move in enumerate(moves):
+        standing = {j: pose for j, pose in where.items() if j != move.object_index}
+        others = [(labels[j], pose) for j, pose in standing.items()]
+        if not move.push and grip_choice(move.label, move.pick, move.place, others,
+                                         others) is None:
+            push = _freeing_push(move, standing, labels, reach)
+            if push is not None:
+                rest = [m for m in moves[k:]
+                        if m.object_index not in (move.object_index, push.object_index)]
+                size_of = lambda label: load_catalogue()[label].footprint()
+                return [*moves[:k], push, *independent_moves(rest, push, size_of)]
+        where[move.object_index] = move.place
+    return moves
+
+
+LANDS_ON = 0.005  # m a finger would come down onto a neighbour, at least, for a push to free
+# the grasp: a finger that grazes a neighbour's edge seldom stops a grasp (most such grasps on
+# the dense tables held), one 5 mm or more onto it lands on it (a fork against a phone's side)
+
+
+def _freeing_push(move, standing: dict, labels: list, reach: Reach) -> Move | None:
+    """The shortest push (motion.push: along the object's length, PUSH_STEP to MAX_PUSH) of
+    the move's object, or of a neighbour its fingers would come down on, after which the
+    gripper comes down clear on one of them at some grip (the next round grasps that one
+    first; the other then stands clear), the closed fingers keeping off the others on the
+    way (push_clear) and some arm reaching both ends; None if none does, or if no finger
+    would come down LANDS_ON onto a neighbour (bounded: the object and its blockers, two
+    directions each, MAX_PUSH / PUSH_STEP distances)."""
+    catalogue = load_catalogue()
+    fingers = finger_footprints(move.label, move.pick, pick_floor(move.label))
+    blockers = [j for j, pose in standing.items()
+                if any(obbs_overlap(f, _footprint(labels[j], pose), -LANDS_ON) for f in fingers)]
+    if not blockers:  # a finger grazing a neighbour's edge: the grasp is tried as it is
+        return None
+    world = {**standing, move.object_index: tuple(move.pick)}
+    pair = [move.object_index, *blockers]
+
+    def grippable(j, where) -> bool:
+        others = [(labels[i], p) for i, p in where.items() if i != j]
+        return grip_choice(labels[j], where[j], where[j], others, []) is not None
+
+    best = None
+    for who in pair:
+        label, pose = labels[who], world[who]
+        around = [(labels[j], p) for j, p in world.items() if j != who]
+        for direction in pushable_sides(catalogue[label]):
+            for distance in push_distances():
+                if best is not None and distance >= best[0]:
+                    break
+                if not push_clear(label, pose, direction, distance, around):
+                    continue
+                pushed = pushed_pose(pose, direction, distance)
+                after = {**world, who: pushed}
+                if not any(grippable(j, after) for j in pair):
+                    continue
+                arms = reach.arms_for(label, pose, pushed)
+                if arms:
+                    best = (distance, who, label, pose, pushed, _nearest(arms, reach, pose),
+                            around)
+                    break
+    if best is None:
+        return None
+    _, who, label, pose, pushed, arm, around = best
+    return Move(who, label, arm, tuple(pose), pushed, True, opening=0.0, release=0.0,
+                table_height=move.table_height, neighbours=tuple(around), push=True)
 
 
 REGRASP_YAWS = 7  # yaws tried for turning an object where it stands before carrying it
