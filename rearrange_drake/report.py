@@ -142,19 +142,22 @@ def move_owners(records, objects) -> list:
     """For each move record, in order, the name of the object it carried (None if none
     matches): the object of its class standing nearest its pick, within MOVE_MATCH, where
     the moves before it have put each object (a grasp that failed leaves its object where
-    it was), else one it put down where that object ended. Followed this way, an object's
-    later moves (on from a buffer spot, a correction) keep its name
-    (test_report: test_every_move_of_an_object_moved_through_a_buffer_keeps_its_name)."""
-    where = {o["name"]: o["initial"]["xyz_m"][:2] for o in objects}
+    it was; a push may not have moved it: it may stand at either end), else one it put down
+    where that object ended. Followed this way, an object's later moves (on from a buffer
+    spot, a correction, a push tried again) keep its name
+    (test_report: test_every_move_of_an_object_moved_through_a_buffer_keeps_its_name,
+    test_a_push_tried_again_keeps_its_objects_name)."""
+    where = {o["name"]: [o["initial"]["xyz_m"][:2]] for o in objects}
     owners = []
     for r in records:
         mine = [o for o in objects if o["class"] == r.label]
-        near = [(math.hypot(r.pick[0] - where[o["name"]][0], r.pick[1] - where[o["name"]][1]),
-                 o["name"]) for o in mine if _matches(r.pick, where[o["name"]])]
+        near = [(min(math.hypot(r.pick[0] - xy[0], r.pick[1] - xy[1]) for xy in
+                     where[o["name"]]), o["name"])
+                for o in mine if any(_matches(r.pick, xy) for xy in where[o["name"]])]
         name = min(near)[1] if near else next(
             (o["name"] for o in mine if _matches(r.place, o["final"]["xyz_m"])), None)
         if name is not None and r.grasped is not False and len(r.place) == 3:
-            where[name] = r.place[:2]
+            where[name] = [*where[name], r.place[:2]] if r.push else [r.place[:2]]
         owners.append(name)
     return owners
 

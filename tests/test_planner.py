@@ -235,7 +235,7 @@ def test_a_move_the_gripper_cannot_come_down_clear_for_is_found(ur3):
 
 def test_a_fork_against_a_phones_side_is_pushed_clear_first(ur3):
     """A fork lying against a phone's long side, both to be moved: at every grip a finger
-    comes down 5 mm or more onto the other object, so the round's first move of them is a
+    comes down 2 mm or more onto the other object, so the round's first move of them is a
     push (motion.push): the phone slid along its own length, the shortest distance after
     which one of the two can be grasped clear, the closed fingers keeping off the fork on
     the way. Both objects' moves wait for the next round's capture."""

@@ -160,6 +160,23 @@ def test_every_move_of_an_object_moved_through_a_buffer_keeps_its_name():
     assert names == ["cell_phone_0", "cell_phone_1"] + ["cell_phone_0"] * 3
 
 
+def test_a_push_tried_again_keeps_its_objects_name():
+    """A push that did not move the phone (its arm's differential IK stuck) is planned again
+    from where the phone still lay, and the phone then carried on: all three moves are the
+    phone's (a push may leave its object at either end)."""
+    from rearrange_drake.report import move_records
+    objects = [{"name": "cell_phone_0", "class": "cell phone", "initial": _pose(0.21, 0.03, 0.0),
+                "final": _pose(0.02, 0.05, 0.0)},
+               {"name": "cell_phone_1", "class": "cell phone", "initial": _pose(-0.2, 0.0, 0.0),
+                "final": _pose(-0.2, 0.0, 0.0)}]
+    push = MoveRecord(1, 0, "cell phone", "ur3", True, 0.0, 1.0, None, (), (0.21, 0.03, 2.7),
+                      (0.256, 0.007, 2.7), push=True)
+    carry = MoveRecord(3, 0, "cell phone", "tiago", False, 2.0, 3.0, True, (),
+                       (0.2558, 0.0077, 2.7), (0.02, 0.05, 0.0))
+    names = [m["object"] for m in move_records([push, push, carry], objects)]
+    assert names == ["cell_phone_0"] * 3
+
+
 def test_an_object_whose_grasps_failed_says_so():
     objects, obs, goal, plan, ex = _three_objects()
     failed = dc.replace(ex.records[1], grasped=False)

@@ -333,9 +333,9 @@ def _pushed_apart(moves, observation, reach: Reach) -> list:
     return moves
 
 
-LANDS_ON = 0.005  # m a finger would come down onto a neighbour, at least, for a push to free
-# the grasp: a finger that grazes a neighbour's edge seldom stops a grasp (most such grasps on
-# the dense tables held), one 5 mm or more onto it lands on it (a fork against a phone's side)
+LANDS_ON = 0.002  # m a finger would come down onto a neighbour, at least, for a push to free
+# the grasp: a finger just touching a neighbour's edge is tried as it is; one 4 mm onto a
+# phone's side (dense table random_tiago_0) closed on a fork's edge and tipped it upside down
 
 
 def _freeing_push(move, standing: dict, labels: list, reach: Reach) -> Move | None:
