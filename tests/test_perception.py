@@ -111,6 +111,17 @@ def test_touching_objects_are_split():
     assert sorted(obs.labels()) == ["cell phone", "knife", "remote"]
 
 
+def test_scissors_against_a_fork_are_two_objects():
+    """Scissors lying against a fork (dense table random_both_1): the watershed's outside
+    flood took blob pixels between their colour regions, the regions of each object were no
+    longer adjacent and the blob was read as a fork and a spoon; every blob pixel now belongs
+    to a region, and the best grouping is the scissors and the fork."""
+    objects = [("scissors", (-0.3534, 0.0766), 279.606), ("fork", (-0.2951, 0.0513), 288.851)]
+    station, specs, rgb, depth, _ = render(objects)
+    obs = observe(rgb, depth, station.camera_model(), GeometricSegmenter())
+    _check(obs, specs, 0.005, 3.0)
+
+
 def test_empty_table_gives_empty_observation():
     station, _, rgb, depth, _ = render([])
     obs = observe(rgb, depth, station.camera_model(), GeometricSegmenter())

@@ -93,11 +93,21 @@ class GeometricSegmenter:
         for k, j in enumerate(keep):
             markers[seeds == j] = k + 2
         flooded = cv2.watershed(cv2.cvtColor(colour, cv2.COLOR_RGB2BGR), markers)
-        # Watershed ridges (-1) go to the seed they touch most.
-        ridge = (flooded == -1) & crop
-        if ridge.any():
+        # Blob pixels left to no seed (watershed ridges, -1, and those the outside's flood took
+        # across a weak edge) go to a seed next to them, grown a pixel at a time: lost to all,
+        # they cut touching regions apart and the regions of two objects lying against each
+        # other (scissors against a fork) are never grouped (test_perception:
+        # test_scissors_against_a_fork_are_two_objects).
+        lost = crop & (flooded < 2)
+        for _ in range(max(crop.shape)):  # bounded: each pass reaches a pixel further
+            if not lost.any():
+                break
             grown = cv2.dilate(np.where(flooded > 1, flooded, 0).astype(np.float32), kernel)
-            flooded[ridge] = grown[ridge].astype(np.int32)
+            take = lost & (grown > 1)
+            if not take.any():
+                break
+            flooded[take] = grown[take].astype(np.int32)
+            lost &= ~take
         full = []
         for k in range(len(keep)):
             region = (flooded == k + 2) & crop

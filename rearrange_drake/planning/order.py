@@ -257,9 +257,11 @@ def find_buffer(item: Item, where: dict, goals: dict, sizes: dict, table_half,
         for x, y in spots:
             for yaw in (pose[2], pose[2] + math.pi / 2):
                 c = _corners(item.size, (x, y, yaw))
-                if not inside_rectangle(c, table_half, 0.03) or not reachable((x, y)):
-                    continue
-                if any(obbs_overlap(c, o, clearance) for o in others):
+                # IK last: on a crowded table most spots near the object are taken, and an
+                # unreachable one costs dozens of IK solves (same spot found either way).
+                if not inside_rectangle(c, table_half, 0.03) or \
+                        any(obbs_overlap(c, o, clearance) for o in others) or \
+                        not reachable((x, y)):
                     continue
                 spot = (x, y, yaw % (2 * math.pi))
                 if carriable(item.name, pose, spot) and carriable(item.name, spot,
