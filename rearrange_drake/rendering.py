@@ -48,8 +48,12 @@ class LayoutRenderer:
         self.plant_context = self.station.plant.GetMyContextFromRoot(self.context)
         self.camera = self.station.camera_model()
 
-    def render(self, slots) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(rgb (H, W, 3) uint8, depth (H, W) m, labels (H, W)) of the slots' layout.
+    def render(self, slots, depth: bool = True,
+               labels: bool = True) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """(rgb (H, W, 3) uint8, depth (H, W) m, labels (H, W)) of the slots' layout; depth or
+        labels False: None in its place, and that image is not rendered (each image is a
+        render of its own; imagination reads colour and depth only, and its goal image is
+        colour alone).
 
         Raises ValueError when a layout needs more instances of a class than were built."""
         used: dict[str, int] = {}
@@ -67,9 +71,12 @@ class LayoutRenderer:
             for name in names[used.get(label, 0):]:
                 plant.SetFreeBodyPose(self.plant_context, self.station.object_body(name),
                                       RigidTransform([0.0, 0.0, PARKED_Z]))
-        port = lambda n: np.array(self.station.diagram.GetOutputPort(n).Eval(self.context).data)
-        return (port("camera.color_image")[..., :3].copy(), port("camera.depth_image")[..., 0].copy(),
-                port("camera.label_image")[..., 0].copy())
+        # Colour first, then depth, then labels: the order every render has been drawn in.
+        port = lambda n, channels: np.array(
+            self.station.diagram.GetOutputPort(n).Eval(self.context).data[..., channels])
+        return (port("camera.color_image", slice(3)),
+                port("camera.depth_image", 0) if depth else None,
+                port("camera.label_image", 0) if labels else None)
 
 
 def write_background(path) -> None:

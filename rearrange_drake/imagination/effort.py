@@ -15,6 +15,7 @@ import math
 import numpy as np
 
 from rearrange_drake.geometry import obb_corners, obbs_overlap, yaw_error
+from rearrange_drake.imagination.footprints import far_apart, footprint, radius
 from rearrange_drake.imagination.layouts import TABLE_REGION, Slot, _fits
 from rearrange_drake.imagination.tidiness import tidiness, tidiness_terms
 from rearrange_drake.models import load_catalogue
@@ -72,8 +73,8 @@ def repairs(items, accept=None, max_repaired: int | None = None) -> list[tuple[l
         corners = [_corners(item) for item in layout]  # the others' footprints, once a step
         for i in _shortlist(layout, moved):
             for spot in _spots(layout, i):
-                if not _clear(corners, i, spot) or (accept is not None and
-                                                    not accept(i, spot[1])):
+                if not _clear(corners, i, spot, layout) or (accept is not None and
+                                                            not accept(i, spot[1])):
                     continue
                 trial = layout[:i] + [spot] + layout[i + 1:]
                 score = _repair_score(trial)
@@ -118,11 +119,11 @@ def _spots(layout, i) -> list:
     kin = [j for j in range(len(layout)) if j != i and catalogue[layout[j][0]].category ==
            category] or [j for j in range(len(layout)) if j != i]  # alone: beside any
     spots = [(label, xy, y) for y in yaws]
-    length, width = catalogue[label].footprint()
+    length, width = footprint(label)
     for j in kin:
         pj, yaw_j = np.array(layout[j][1]), layout[j][2]
         along = _distinct([yaw_j] + yaws)
-        j_length, j_width = catalogue[layout[j][0]].footprint()
+        j_length, j_width = footprint(layout[j][0])
         axis = np.array([math.cos(yaw_j), math.sin(yaw_j)])
         across = np.array([-axis[1], axis[0]])
         for y in along:
@@ -154,14 +155,17 @@ def _distinct(yaws, tolerance: float = 0.01) -> list[float]:
 
 def _corners(item) -> np.ndarray:
     label, xy, yaw = item
-    return obb_corners(xy, load_catalogue()[label].footprint(), yaw)
+    return obb_corners(xy, footprint(label), yaw)
 
 
-def _clear(corners, i, spot) -> bool:
+def _clear(corners, i, spot, layout) -> bool:
     """Whether object i at spot fits the table and keeps REPAIR_GAP from the others
-    (corners: every object's footprint corners, in layout order)."""
+    (corners: every object's footprint corners, in layout order); the exact test only for
+    the others not far_apart from it."""
     label, xy, yaw = spot
     if not _fits(Slot(label, xy, yaw), TABLE_REGION):
         return False
-    mine = _corners(spot)
-    return not any(obbs_overlap(mine, c, REPAIR_GAP) for j, c in enumerate(corners) if j != i)
+    mine, mine_radius = _corners(spot), radius(label)
+    return not any(obbs_overlap(mine, c, REPAIR_GAP) for j, c in enumerate(corners)
+                   if j != i and not far_apart(xy, mine_radius, layout[j][1],
+                                               radius(layout[j][0]), REPAIR_GAP))

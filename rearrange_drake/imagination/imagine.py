@@ -31,34 +31,53 @@ from rearrange_drake.scene import (CandidateRecord, CameraModel, GoalScene, Goal
 class ProceduralImaginer:
     """Tidy layouts (imagination.layouts) rendered with the scene's camera.
 
-    make_renderer(counts: Counter of labels) -> a renderer whose render(slots) gives
-    (rgb, depth, labels) of a layout of at most that many objects of each class
-    (rendering.LayoutRenderer with the scene's camera)."""
+    make_renderer(counts: Counter of labels) -> a renderer whose render(slots, depth=True,
+    labels=True) gives (rgb, depth, labels) of a layout of at most that many objects of each
+    class, None for an image not asked for (rendering.LayoutRenderer with the scene's
+    camera)."""
 
     def __init__(self, spec, make_renderer):
         self.spec = spec
         self._make_renderer = make_renderer
         self._renderers: dict = {}  # a cache: the latest table's renderer
+        # The latest table's renders, by (renderer key, layout): a layout drawn again (the
+        # empty one of every candidate no layout fits, a dense layout the raster repeats) is
+        # the same picture, copied instead of rendered anew (test_imagination_work:
+        # test_a_layout_drawn_again_is_the_same_picture).
+        self._rendered: dict = {}
         self.last_candidates: list[Candidate] = []  # the latest table's, for reports
         # (label, where it stands) of each object the latest imagine_dense found no room for
         self.last_failures: list = []
 
     def _renderer(self, counts: Counter):
+        return self._renderers[self._renderer_key(counts)]
+
+    def _renderer_key(self, counts: Counter) -> tuple:
         # One spare of every class, for scenes drawn with an extra object.
         key = tuple(sorted((k, v + 1) for k, v in counts.items()))
         if key not in self._renderers:
             self._renderers = {key: self._make_renderer(Counter(dict(key)))}
-        return self._renderers[key]
+            self._rendered = {}
+        return key
+
+    def _picture(self, key: tuple, layout) -> tuple[np.ndarray, np.ndarray]:
+        """(rgb, depth) of a layout by the renderer of `key`, rendered once per table."""
+        seen = (key, tuple((s.label, s.xy, s.yaw) for s in layout))
+        if seen not in self._rendered:
+            self._rendered[seen] = self._renderers[key].render(layout, labels=False)[:2]
+        rgb, depth = self._rendered[seen]
+        return rgb.copy(), depth.copy()  # each candidate its own, as when rendered
 
     def imagine(self, labels, prompts, rng, accept=None, anchors=None,
                 group_anchors=None) -> list[Candidate]:
-        renderer = self._renderer(Counter(labels))
+        key = self._renderer_key(Counter(labels))
+        self._rendered = {}  # a new table
         out = []
         for k in range(self.spec.candidates):
             drawn, _ = self._drawn(labels, [None] * len(labels), rng)
             layout = propose_layout(drawn, rng, accept=accept, anchors=anchors,
                                     group_anchors=group_anchors) or []
-            rgb, depth, _ = renderer.render(layout)
+            rgb, depth = self._picture(key, layout)
             out.append(Candidate(rgb, depth, prompts[k % len(prompts)], layout))
         self.last_candidates = out
         return out
@@ -68,14 +87,14 @@ class ProceduralImaginer:
         within reach of the objects they are for), for tables imagine() found no doable
         layout for; drawn with extra and missing objects at the same rates. origins: where
         each object stands (None: no arm reaches it there); they add to last_candidates."""
-        renderer = self._renderer(Counter(labels))
+        key = self._renderer_key(Counter(labels))
         out, self.last_failures = [], []
         for k in range(self.spec.candidates):
             drawn, where = self._drawn(labels, origins, rng)
             failures: list = []
             layout = dense_layout(drawn, where, rng, reach=reach, failures=failures) or []
             self.last_failures += [f for f in failures if f not in self.last_failures]
-            rgb, depth, _ = renderer.render(layout)
+            rgb, depth = self._picture(key, layout)
             out.append(Candidate(rgb, depth, prompts[k % len(prompts)], layout))
         self.last_candidates = self.last_candidates + out
         return out
@@ -83,7 +102,8 @@ class ProceduralImaginer:
     def render(self, slots) -> np.ndarray:
         """The RGB image of a layout (GoalSlots or Slots) on the table."""
         layout = [Slot(s.label, tuple(s.xy), s.yaw) for s in slots]
-        return self._renderer(Counter(s.label for s in layout)).render(layout)[0]
+        return self._renderer(Counter(s.label for s in layout)).render(layout, depth=False,
+                                                                       labels=False)[0]
 
     def _drawn(self, labels, origins, rng) -> tuple[list, list]:
         """The objects one candidate is drawn with: all of them, or (at the spec's rates)
@@ -180,14 +200,33 @@ def select(judged: list[Judged], doable=None, fits=None) -> Judged | None:
         return _preferred(judged)
     doable = doable or (lambda label, pick, place: True)
     fits = fits or (lambda moves: True)
-    best, best_score = None, (-1, False)
-    for j in _in_preference_order(judged):  # bounded by the candidates
-        count = sum(bool(doable(*move)) for move in j.moves)
-        score = (count, count == len(j.moves) and bool(fits(j.moves)))
-        if score[1]:
+    order = _in_preference_order(judged)
+    # doable is IK along a whole move (a tenth of a second or more each), fits is geometry:
+    # doable runs only where its answer can still change the choice. A candidate that does
+    # not fit, or has a move no arm can do, cannot win, so its other moves wait; they are
+    # counted only when no candidate wins, and then only for a candidate with more moves
+    # than the best count so far (a tie goes to the earlier one). The same candidate as
+    # counting every move (test_imagination_work:
+    # test_selection_tests_only_the_moves_that_decide).
+    tested = [0] * len(order)  # per candidate: its moves tested so far (in order)
+    counts = [0] * len(order)  # and how many of those were doable
+    for k, j in enumerate(order):  # bounded by the candidates
+        if not fits(j.moves):
+            continue
+        for move in j.moves:
+            tested[k] += 1
+            if not doable(*move):
+                break
+            counts[k] += 1
+        else:
             return j
-        if score > best_score:
-            best, best_score = j, score
+    best, best_count = None, -1
+    for k, j in enumerate(order):
+        if len(j.moves) <= best_count:
+            continue  # cannot count more than the best so far
+        counts[k] += sum(bool(doable(*move)) for move in j.moves[tested[k]:])
+        if counts[k] > best_count:
+            best, best_count = j, counts[k]
     return best
 
 
@@ -226,6 +265,27 @@ def _utility(j: Judged) -> float:
     return utility(j.record.tidiness, j.moves, len(j.moves))
 
 
+def _reading_once(read):
+    """read, but a candidate whose images equal an earlier candidate's (the empty table of
+    every candidate no layout fits) gets that one's observation: perception is a function of
+    the frame (test_imagination_work: test_a_layout_drawn_again_is_the_same_picture)."""
+    frames: list = []  # (sample of the images, rgb, depth, camera, observation) per frame
+
+    def read_once(rgb, depth, camera):
+        # A sparse sample of the pixels tells most frames apart without comparing them whole.
+        sample = (rgb.shape, rgb[::16, ::16].tobytes(),
+                  None if depth is None else (depth.shape, depth[::16, ::16].tobytes()))
+        for seen, seen_rgb, seen_depth, seen_camera, obs in frames:
+            if seen == sample and seen_camera is camera and np.array_equal(seen_rgb, rgb) and (
+                    depth is None if seen_depth is None else
+                    depth is not None and np.array_equal(seen_depth, depth)):
+                return obs
+        obs = read(rgb, depth, camera)
+        frames.append((sample, rgb, depth, camera, obs))
+        return obs
+    return read_once
+
+
 def _carriable(reach):
     """assign's carriable: one arm reaches both ends, or none reaches where the object
     stands (no goal helps it, so none is preferred)."""
@@ -256,6 +316,7 @@ def imagine_goal(observation: SceneObservation, imaginer, read, spec, rng,
     group_anchors = {label: tuple(np.mean(xy, axis=0)) for label, xy in picks.items()}
     candidates = imaginer.imagine(labels, prompts, rng, accept=accept, anchors=anchors,
                                   group_anchors=group_anchors)
+    read = _reading_once(read)
     judged = [judge(k, c, observation.objects, observation.camera, read, reach,
                     spec.max_extra) for k, c in enumerate(candidates)]
     dense = getattr(imaginer, "imagine_dense", None)

@@ -11,7 +11,8 @@ import math
 
 import numpy as np
 
-from rearrange_drake.geometry import inside_rectangle, obb_corners, obbs_overlap
+from rearrange_drake.geometry import inside_rectangle, obb_corners, obbs_overlap, rotation_2d
+from rearrange_drake.imagination.footprints import far_apart, footprint, radius
 from rearrange_drake.models import TABLE_SIZE, load_catalogue
 
 STRATEGIES = ("rows", "columns", "grid", "clusters")
@@ -30,13 +31,13 @@ class Slot:
 
 
 def _extent(label: str, yaw: float) -> tuple[float, float]:
-    length, width = load_catalogue()[label].footprint()
+    length, width = footprint(label)
     c, s = abs(math.cos(yaw)), abs(math.sin(yaw))
     return c * length + s * width, s * length + c * width
 
 
 def _is_elongated(label: str) -> bool:
-    length, width = load_catalogue()[label].footprint()
+    length, width = footprint(label)
     return length > ELONGATED * width
 
 
@@ -119,13 +120,16 @@ def _propose(labels, strategy, rng, accept, region, anchors, group_anchors) -> l
             relative.append((label, (ox, oy + centre) if along_x else (ox + centre, oy), yaw))
         cursor += size + group_gap
     tries = list(anchors or [])
+    local = _local_corners(relative)
     for _ in range(MAX_PLACEMENT_TRIES):
         anchor = tries.pop(0) if tries else rng.uniform([x0, y0], [x1, y1])
         anchor = np.asarray(anchor, float) + rng.normal(0, 0.01, 2)
         slots = [Slot(l, (float(anchor[0] + o[0]), float(anchor[1] + o[1])), float(yaw % (2 * math.pi)))
                  for l, o, yaw in relative]
-        if all(_fits(s, (x0, x1, y0, y1)) for s in slots) and \
-                (accept is None or all(accept(s) for s in slots)) and not _overlapping(slots):
+        corners = _placed_corners(local, slots)
+        if _all_fit(corners, (x0, x1, y0, y1)) and \
+                (accept is None or all(accept(s) for s in slots)) and \
+                not _overlapping(slots, corners=list(corners)):
             return slots
     return None
 
@@ -137,20 +141,24 @@ def _clusters(labels, rng, accept, region, anchors, group_anchors) -> list[Slot]
     gap = float(rng.uniform(0.02, 0.04))
     flip = bool(rng.integers(2))
     placed: list[Slot] = []
+    placed_corners: list[np.ndarray] = []
     for group in _groups(labels, rng):
         along_x = bool(rng.integers(2))
         heading = (math.pi / 2 if along_x else 0.0) + (math.pi if flip else 0.0)
         items, _ = _line(group, along_x, gap, heading)
         here = [group_anchors[label] for label in group if label in group_anchors]
         tries = ([tuple(np.mean(here, axis=0))] if here else []) + list(anchors or [])
+        local = _local_corners(items)
         for _ in range(MAX_PLACEMENT_TRIES):
             anchor = np.asarray(tries.pop(0) if tries else rng.uniform([x0, y0], [x1, y1]), float)
             slots = [Slot(l, (float(anchor[0] + o[0]), float(anchor[1] + o[1])),
                           float(yaw % (2 * math.pi))) for l, o, yaw in items]
-            if all(_fits(s, region) for s in slots) and \
+            corners = _placed_corners(local, slots)
+            if _all_fit(corners, region) and \
                     (accept is None or all(accept(s) for s in slots)) and \
-                    not _overlapping(placed + slots, gap=0.02):
+                    not _overlapping(placed + slots, 0.02, placed_corners + list(corners)):
                 placed += slots
+                placed_corners += list(corners)
                 break
         else:
             return None
@@ -158,7 +166,7 @@ def _clusters(labels, rng, accept, region, anchors, group_anchors) -> list[Slot]
 
 
 def _corners(slot: Slot) -> np.ndarray:
-    return obb_corners(slot.xy, load_catalogue()[slot.label].footprint(), slot.yaw)
+    return obb_corners(slot.xy, footprint(slot.label), slot.yaw)
 
 
 def _fits(slot: Slot, region) -> bool:
@@ -170,10 +178,48 @@ def _fits(slot: Slot, region) -> bool:
             and corners[:, 1].max() <= y1)
 
 
-def _overlapping(slots, gap: float = 0.005) -> bool:
-    corners = [_corners(s) for s in slots]
-    return any(obbs_overlap(corners[i], corners[j], gap)
-               for i in range(len(slots)) for j in range(i))
+def _overlapping(slots, gap: float = 0.005, corners=None) -> bool:
+    """Whether two of the slots come closer than gap (corners: theirs, when known); the
+    exact test only for pairs not far_apart."""
+    corners = corners if corners is not None else [_corners(s) for s in slots]
+    radii = [radius(s.label) for s in slots]
+    return any(obbs_overlap(corners[i], corners[j], gap) for i in range(len(slots))
+               for j in range(i)
+               if not far_apart(slots[i].xy, radii[i], slots[j].xy, radii[j], gap))
+
+
+# A proposal tries up to MAX_PLACEMENT_TRIES anchors for the same relative layout: its
+# footprints are turned once, and each try only shifts them, all slots' table tests at once.
+# The corners are obb_corners' to the bit: it too adds the centre to the turned corners
+# (test_imagination_work: test_proposals_test_footprints_as_slots_do).
+
+def _local_corners(relative) -> np.ndarray:
+    """(n, 4, 2): each (label, offset, yaw)'s footprint corners turned to the yaw its slot
+    gets, about the slot's centre."""
+    out = []
+    for label, _, yaw in relative:
+        length, width = footprint(label)
+        hx, hy = length / 2, width / 2
+        local = np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]])
+        out.append(local @ rotation_2d(float(yaw % (2 * math.pi))).T)
+    return np.array(out).reshape(-1, 4, 2)
+
+
+def _placed_corners(local: np.ndarray, slots) -> np.ndarray:
+    """(n, 4, 2): the slots' footprint corners, from _local_corners of their layout."""
+    return local + np.array([s.xy for s in slots], float).reshape(-1, 1, 2)
+
+
+def _all_fit(corners: np.ndarray, region) -> bool:
+    """Whether every footprint (corners (n, 4, 2)) fits as _fits has one fit."""
+    x0, x1, y0, y1 = region
+    if not corners.size:
+        return True
+    xs, ys = corners[..., 0], corners[..., 1]
+    half = (TABLE_SIZE[0] / 2, TABLE_SIZE[1] / 2)
+    return bool(np.all(np.abs(xs) <= half[0] - EDGE_MARGIN) and
+                np.all(np.abs(ys) <= half[1] - EDGE_MARGIN) and xs.min() >= x0 and
+                xs.max() <= x1 and ys.min() >= y0 and ys.max() <= y1)
 
 
 # Dense tables (issue 17): blocks per category, each placed at the nearest raster point where
@@ -278,10 +324,11 @@ def _place_block(block, placed, raster, heading, rng, reach, region) -> list[Slo
         # Boxes square to the table are their own bounding boxes: meeting ones overlap.
         square = all(_square(yaw) for _, _, yaw in relative) and all(_square(p.yaw)
                                                                     for p in placed)
+        meets = meet.any(axis=(1, 2))  # the anchors with a pair to test (argwhere is slow)
         for a, anchor in enumerate(candidates):
-            pairs = np.argwhere(meet[a])
-            if len(pairs) and (square or any(obbs_overlap(local[i] + anchor, placed_corners[j],
-                                                          BLOCK_GAP) for i, j in pairs)):
+            if meets[a] and (square or any(obbs_overlap(local[i] + anchor, placed_corners[j],
+                                                        BLOCK_GAP)
+                                           for i, j in np.argwhere(meet[a]))):
                 continue
             slots = [Slot(l, (float(anchor[0] + o[0]), float(anchor[1] + o[1])),
                           float(yaw % (2 * math.pi))) for l, o, yaw in relative]

@@ -13,6 +13,7 @@ import math
 import numpy as np
 
 from rearrange_drake.geometry import obb_corners, obbs_overlap, yaw_error
+from rearrange_drake.imagination.footprints import footprint
 from rearrange_drake.models import TABLE_SIZE, load_catalogue
 
 MARGIN = 0.05
@@ -27,7 +28,7 @@ def tidiness_terms(items) -> dict[str, float]:
         return {k: 1.0 for k in ("alignment", "orientation", "spacing", "grouping", "margins",
                                  "separation")}
     xy = np.array([i[1] for i in items], float)
-    footprints = [catalogue[i[0]].footprint() for i in items]
+    footprints = [footprint(i[0]) for i in items]
     corners = [obb_corners(i[1], f, i[2]) for i, f in zip(items, footprints)]
 
     directed = [i for i in items if catalogue[i[0]].symmetry != "full"]
