@@ -25,7 +25,6 @@ from rearrange_drake.perception.observe import make_segmenter, scene_reader
 from rearrange_drake.planning.planner import palm_fits
 from rearrange_drake.rendering import LayoutRenderer
 from rearrange_drake.robots import one_arm_reaches
-from rearrange_drake.scene import Tolerance
 from rearrange_drake.station import Station, base_pose
 from rearrange_drake.systems.command_selector import JointCommandSelector
 from rearrange_drake.systems.diff_ik import make_diff_ik
@@ -71,8 +70,7 @@ def add_rearrangement(builder, station: Station, scenario=None,
     imagination = _add(builder, "imagination", _imagination_system(scenario, segmenter, reach,
                                                                    timer))
     ex = scenario.execution
-    planner = _add(builder, "planner", PlannerSystem(
-        reach, Tolerance(ex.position_tolerance, ex.yaw_tolerance), timer=timer))
+    planner = _add(builder, "planner", PlannerSystem(reach, ex.planning_tolerance(), timer=timer))
     parks = {name: park_candidates(arm, camera) for name, arm in arms.items()}
     source = _add(builder, "lfd_trajectory_source", LfdTrajectorySource(
         arms, parks, ex.max_rounds, hides_table=table_hider(camera), timer=timer))

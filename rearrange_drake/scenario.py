@@ -18,7 +18,7 @@ import yaml
 from rearrange_drake.geometry import inside_rectangle, obb_corners, obbs_overlap
 from rearrange_drake.models import TABLE_SIZE, load_catalogue
 from rearrange_drake.robots import ARM_KINDS, arms_reaching
-from rearrange_drake.scene import DEFAULT_TOLERANCE
+from rearrange_drake.scene import DEFAULT_TOLERANCE, Tolerance
 from rearrange_drake.sensor_noise import PRESETS, SensorNoise
 
 
@@ -149,6 +149,18 @@ class ExecutionSpec:
     max_rounds: int = 3  # observe -> match -> plan -> execute, at most this many times
     position_tolerance: float = DEFAULT_TOLERANCE.position  # m: this close to its goal is done
     yaw_tolerance: float = DEFAULT_TOLERANCE.yaw  # rad (modulo the class's symmetry)
+    # m: the loop moves an object it sees farther than position_tolerance less this from its
+    # goal: what it sees is a little off what is (bench perception's centroid error, p95
+    # 1.5-2 mm with every camera preset), and an object seen 3.6 mm off stood 5.3 mm off (dense
+    # random_both_2's orange, left as tidy); at most half the tolerance is taken off; 0: moved
+    # only when seen out of tolerance
+    position_margin: float = 0.002
+
+    def planning_tolerance(self) -> Tolerance:
+        """The tolerance the loop plans by: position_tolerance less position_margin (at most
+        half of it), yaw_tolerance (test_scenario: test_the_loop_aims_inside_the_tolerance)."""
+        margin = min(self.position_margin, self.position_tolerance / 2)
+        return Tolerance(self.position_tolerance - margin, self.yaw_tolerance)
 
 
 @dc.dataclass
@@ -397,6 +409,10 @@ def validate(scenario: Scenario) -> None:
         raise ScenarioError(f"{src}: simulation.contact_model: unknown contact model "
                             f"{scenario.simulation.contact_model!r} (known: "
                             f"{', '.join(CONTACT_MODELS)})")
+    ex = scenario.execution
+    if not ex.position_margin >= 0:
+        raise ScenarioError(f"{src}: execution.position_margin: must be 0 or more, got "
+                            f"{ex.position_margin}")
     _validate_camera_noise(scenario)
     _validate_world(scenario)
     _validate_perception(scenario)

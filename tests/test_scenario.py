@@ -56,7 +56,22 @@ BAD = {
     "bad yaml": (BASE + "objects: [\n", "not valid YAML"),
     "top level list": ("- 1\n", "top level must be a mapping"),
     "crowded table": (BASE + "random_objects: {count: 60}\n", "random_objects.count: could only place"),
+    "negative margin": (BASE + "execution:\n  position_margin: -0.001\n",
+                        "execution.position_margin: must be 0 or more"),
 }
+
+
+def test_the_loop_aims_inside_the_tolerance(write_scenario):
+    """The planner moves an object seen farther than the tolerance less position_margin from
+    its goal (2 mm by default: what perception sees is that far off what is), taking off at
+    most half the tolerance; the run is still judged by the tolerance itself."""
+    from rearrange_drake.scene import Tolerance
+    scenario = load_scenario(write_scenario(BASE))
+    assert scenario.execution.planning_tolerance() == Tolerance(0.003, 0.02)
+    tight = load_scenario(write_scenario(BASE + "execution:\n  position_tolerance: 0.002\n"))
+    assert tight.execution.planning_tolerance() == Tolerance(0.001, 0.02)
+    none = load_scenario(write_scenario(BASE + "execution:\n  position_margin: 0\n"))
+    assert none.execution.planning_tolerance() == Tolerance(0.005, 0.02)
 
 
 @pytest.mark.parametrize("case", BAD, ids=list(BAD))
