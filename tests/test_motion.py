@@ -582,3 +582,15 @@ def test_a_push_schedule_slides_the_object_along_its_length(ur3):
     slide = xyz[low[0]:low[-1] + 1, :2] - start  # along the phone's axis only
     assert np.allclose(slide - np.outer(slide @ axis, axis), 0.0, atol=1e-9)
     assert xyz[0, 2] == pytest.approx(xyz[-1, 2]) and xyz[0, 2] > xyz[low[0], 2] + 0.05
+
+
+def test_a_push_keeps_the_palm_off_a_tall_neighbour():
+    """The closed fingers of a book's push pass an orange with room to spare, but the palm
+    above them, 6.4 cm up, would meet it (dense random_tiago_2: TIAGo's palm pushed an orange
+    2.2 mm while pushing a book): that push is not clear; a fork there is passed under."""
+    from rearrange_drake.motion.push import push_clear, pusher_xy
+    book = (0.0, -0.15, 0.0)
+    start = pusher_xy(load_catalogue()["book"], book, 1.0, 0.0)  # behind its -x end
+    beside = (start[0], start[1] + 0.07, 0.0)  # 7 cm across: off the fingers, under the palm
+    assert not push_clear("book", book, 1.0, 0.03, [("orange", beside)])
+    assert push_clear("book", book, 1.0, 0.03, [("fork", beside)])

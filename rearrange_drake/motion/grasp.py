@@ -15,6 +15,8 @@ RELEASE_MARGIN = 0.012  # m: to let go the jaws open only this much wider than t
 # further beside a closer one)
 FINGERTIP_CLEARANCE = 0.003  # fingertips stop this far above the table (m)
 FINGER_REACH_BELOW_GRASP = 0.02  # fingertips go this far below the grasp height on tall objects
+PALM_MARGIN = 0.005  # m: a neighbour this much lower than the palm's underside, or than the
+# fingertips, still counts as in the gripper's way (planning.planner, motion.push)
 
 
 def fingertip_height(cls: ObjectClass, raised: float = 0.0) -> float:

@@ -16,6 +16,7 @@ import numpy as np
 
 from rearrange_drake.geometry import obb_corners, obbs_overlap, rotation_2d
 from rearrange_drake.models import TABLE_SIZE, ObjectClass, load_catalogue
+from rearrange_drake.motion.grasp import PALM_MARGIN
 from rearrange_drake.robots import GRIPPER
 
 PUSH_HEIGHT = 0.004  # m: the closed fingertips' height above the table while pushing
@@ -70,24 +71,28 @@ def pushed_pose(pose, direction: float, distance: float) -> tuple[float, float, 
     return (float(xy[0]), float(xy[1]), float(pose[2]))
 
 
-def _fingers(cls: ObjectClass, pose, direction: float, travel: float) -> np.ndarray:
-    return obb_corners(pusher_xy(cls, pose, direction, travel), CLOSED_FINGERS, pose[2])
-
-
 def push_clear(label: str, pose, direction: float, distance: float, others) -> bool:
     """Whether a push of a `label` object at pose by `distance` keeps the closed fingers
-    PUSH_CLEARANCE off every other object (others: (label, pose) pairs, where they stand)
-    from where they come down to where they stop (sampled PUSH_STEP apart), and leaves the
-    object inside the table (TABLE_MARGIN) and off every other object but those it already
-    touches (it slides along its neighbour's side)."""
+    PUSH_CLEARANCE off every other object (others: (label, pose) pairs, where they stand),
+    and the palm above them off every one taller than its underside (less PALM_MARGIN: an
+    orange beside a book's push met TIAGo's palm), from where they come down to where they
+    stop (sampled PUSH_STEP apart), and leaves the object inside the table (TABLE_MARGIN)
+    and off every other object but those it already touches (it slides along its
+    neighbour's side; test_motion: test_a_push_keeps_the_palm_off_a_tall_neighbour)."""
     catalogue = load_catalogue()
     cls = catalogue[label]
     footprints = [obb_corners(at[:2], catalogue[other].footprint(), at[2])
                   for other, at in others]
+    underside = PUSH_HEIGHT + GRIPPER.palm_above_fingertips
+    tall = [f for f, (other, _) in zip(footprints, others)
+            if catalogue[other].height() > underside - PALM_MARGIN]
     travel = PUSH_GAP + distance
     for t in np.unique(np.r_[np.arange(0.0, travel, PUSH_STEP), travel]):
-        fingers = _fingers(cls, pose, direction, float(t))
-        if any(obbs_overlap(fingers, f, PUSH_CLEARANCE) for f in footprints):
+        centre = pusher_xy(cls, pose, direction, float(t))
+        fingers = obb_corners(centre, CLOSED_FINGERS, pose[2])
+        palm = obb_corners(centre, GRIPPER.palm_size[:2], pose[2])
+        if any(obbs_overlap(fingers, f, PUSH_CLEARANCE) for f in footprints) or \
+                any(obbs_overlap(palm, f, 0.0) for f in tall):
             return False
     start = obb_corners(pose[:2], cls.footprint(), pose[2])
     moved = obb_corners(pushed_pose(pose, direction, distance)[:2], cls.footprint(), pose[2])

@@ -13,8 +13,8 @@ import numpy as np
 
 from rearrange_drake.geometry import obb_corners, obbs_overlap, yaw_error
 from rearrange_drake.models import TABLE_SIZE, load_catalogue
-from rearrange_drake.motion.grasp import (RELEASE_MARGIN, fingertip_height, grasp_slides,
-                                          grip_width, highest_raise)
+from rearrange_drake.motion.grasp import (PALM_MARGIN, RELEASE_MARGIN, fingertip_height,
+                                          grasp_slides, grip_width, highest_raise)
 from rearrange_drake.motion.jaws import (finger_footprints, jaw_opening, palm_footprint,
                                          release_opening)
 from rearrange_drake.motion.reach import Reach
@@ -145,7 +145,6 @@ def _empty_slots(goal) -> list:
             for j, slot in enumerate(goal.slots) if j not in filled]
 
 
-PALM_MARGIN = 0.005  # m: a neighbour this much lower than the palm's underside still counts
 
 
 def palm_clear(labels: dict):
