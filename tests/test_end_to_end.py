@@ -40,7 +40,13 @@ def test_cutlery_is_tidied_within_tolerance(tmp_path):
         assert obj["yaw_error_rad"] <= tol.yaw_tolerance
         assert obj["arms"] == ["ur3"] and not obj["bystander"]
     assert all(m["grasped"] and m["tracked"] for m in ex["moves"])
-    assert sorted(m["object"] for m in ex["moves"]) == sorted(o["name"] for o in saved["objects"])
+    # Each object moved once in the first round; through the kinect camera an object seen
+    # more than position_tolerance - position_margin off its slot is corrected once in a
+    # later round (fork_1 seen 3.2 mm off: the loop aims inside the tolerance it is judged by).
+    names = sorted(o["name"] for o in saved["objects"])
+    assert sorted(m["object"] for m in ex["moves"] if m["round"] == 1) == names
+    corrections = [m["object"] for m in ex["moves"] if m["round"] > 1]
+    assert len(set(corrections)) == len(corrections) and len(corrections) <= 1
     # The first look, with the arm parked, saw every object.
     assert len(saved["perception"]["captures"][0]["objects"]) == 4
     # The contact log saw the gripper hold each object; anything else it touched, it did not
