@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 from pydrake.common.value import AbstractValue
-from pydrake.math import RigidTransform
+from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
@@ -251,6 +251,34 @@ def test_a_transit_that_folds_the_fingers_into_the_arm_is_not_preferred(ur3):
     # Every branch a jaw plan starts from keeps its links off the gripper there.
     for plan in move_jaw_plans(move.label, move.pick, move.place, ur3, park, g):
         assert ur3.gripper_clearance(plan.q_above) >= SELF_CLEARANCE
+
+
+@pytest.mark.parametrize("arm_name", ["ur3", "tiago"])
+def test_the_surface_distance_skips_only_what_cannot_be_nearer(arm_name, request):
+    # ArmModel.surface_distance reads only the cells of the links that could be nearer than
+    # the best found: it must give what distance_to_box over every dense surface point gives,
+    # for the gripper's box, a carried object's box and several neighbours' boxes at once.
+    from rearrange_drake.geometry import distance_to_box
+    from rearrange_drake.motion.arm_model import GRIPPER_BOX
+    arm = request.getfixturevalue(arm_name)
+    rng = np.random.default_rng(3)
+    boxes = [(RigidTransform(RotationMatrix.MakeZRotation(rng.uniform(-3, 3)),
+                             [*rng.uniform(-0.3, 0.3, 2), 0.0]).inverse(),
+              np.array([-0.04, -0.02, TABLE_HEIGHT]), np.array([0.04, 0.02, TABLE_HEIGHT + 0.1]))
+             for _ in range(3)]
+    near = 0
+    for _ in range(60):
+        q = rng.uniform(arm.lower + arm.margins, arm.upper - arm.margins)
+        X_GW = arm.grasp_pose(q).inverse()
+        full = distance_to_box(X_GW.multiply(arm.dense_surface(
+            q, arm.gripper_reach_bodies).T).T, *GRIPPER_BOX)
+        assert arm.gripper_clearance(q) == full
+        near += full < 0.05
+        points = arm.dense_surface(q, arm.table_bodies)
+        full = min(distance_to_box(X_FW.multiply(points.T).T, lo, hi) for X_FW, lo, hi in boxes)
+        assert arm.surface_distance(q, boxes, arm.table_bodies) == pytest.approx(full, abs=1e-12)
+    assert near >= 3  # (the cases include arms folded near their gripper)
+    assert arm.surface_distance(arm.home, []) == math.inf
 
 
 def test_a_move_differential_ik_follows_folded_is_not_tracked(ur3):

@@ -49,6 +49,7 @@ class ArmModel:
     # (moved by the last two joints only, they stay beside its mount whatever the joints)
     gripper_reach_bodies: frozenset = frozenset()
     fk_context: object = dc.field(default=None, repr=False, compare=False)  # made on first use
+    surface_cells: object = dc.field(default=None, repr=False, compare=False)  # likewise
     ik_program: object = dc.field(default=None, repr=False, compare=False)  # IkProgram, likewise
 
     @property
@@ -98,8 +99,60 @@ class ArmModel:
         jam (random_both_2 of the dense tables: the UR3's fingers closed on its forearm and
         the grasp below came to nothing; test_motion:
         test_a_transit_that_folds_the_fingers_into_the_arm_is_not_preferred)."""
-        points = self.dense_surface(q, self.gripper_reach_bodies)
-        return distance_to_box(self.grasp_pose(q).inverse().multiply(points.T).T, *GRIPPER_BOX)
+        return self.surface_distance(q, [(self.grasp_pose(q).inverse(), *GRIPPER_BOX)],
+                                     self.gripper_reach_bodies)
+
+    def surface_distance(self, q, boxes, bodies=None) -> float:
+        """The least distance (m) from the dense surface (of surface_in_body's links, or those
+        of them named in bodies) at q to any of boxes ((X_FW, lo, hi): the axis-aligned box
+        [lo, hi] in a frame F, X_FW the world's pose in F): distance_to_box of every point,
+        but a cell of points (surface_cells) whose bounding sphere lies farther from the box
+        than the best found so far is not looked at, which leaves most of a link far from the
+        box unread (test_motion: test_the_surface_distance_skips_only_what_cannot_be_nearer).
+        inf without points or boxes."""
+        cells = self._surface_cells()
+        context = self._scratch_context()
+        self.plant.SetPositions(context, q)
+        poses, bounds = [], []  # per (box, body): the body's pose in the box's frame
+        for body_name, body in cells.bodies:
+            if bodies is not None and body_name not in bodies:
+                continue
+            X_WB = self.plant.EvalBodyPoseInWorld(context, body)
+            for k, (X_FW, lo, hi) in enumerate(boxes):
+                X_FB = (X_FW @ X_WB).GetAsMatrix34()
+                centres = cells.centres[body_name] @ X_FB[:, :3].T + X_FB[:, 3]
+                outside = np.maximum(np.maximum(lo - centres, centres - hi), 0.0)
+                # (less a hair: the points are transformed otherwise below)
+                bounds.append(np.sqrt(np.einsum("ij,ij->i", outside, outside))
+                              - cells.radii[body_name] - 1e-9)
+                poses.append((body_name, X_WB, k))
+        if not bounds:
+            return math.inf
+        lower = np.concatenate(bounds)
+        owner = np.repeat(np.arange(len(poses)), [len(b) for b in bounds])
+        first = np.cumsum([0] + [len(b) for b in bounds])
+
+        def distance(pose: int, cells_at: np.ndarray) -> float:  # of some cells of one pose
+            body_name, X_WB, k = poses[pose]
+            X_FW, lo, hi = boxes[k]
+            points = np.vstack([cells.points[body_name][c] for c in cells_at])
+            return distance_to_box(X_FW.multiply(X_WB.multiply(points.T)).T, lo, hi)
+
+        # The nearest-looking cell first; then, at once per body, every cell that could
+        # still be nearer than it (one that cannot is never read).
+        i = int(np.argmin(lower))
+        best = distance(owner[i], [i - first[owner[i]]])
+        nearer = np.flatnonzero(lower < best)
+        for pose in np.unique(owner[nearer]):
+            at = nearer[(owner[nearer] == pose) & (nearer != i)] - first[pose]
+            if len(at):
+                best = min(best, distance(pose, at))
+        return best
+
+    def _surface_cells(self) -> "SurfaceCells":
+        if self.surface_cells is None:
+            self.surface_cells = surface_cells(self.plant, self.model, self.surface_in_body)
+        return self.surface_cells
 
     def _in_world(self, q, points_in_body: dict) -> np.ndarray:
         """The points (body name -> (n, 3) in the body frame) in the world at q, stacked."""
@@ -135,6 +188,39 @@ class ArmModel:
         if self.fk_context is None:
             self.fk_context = self.plant.CreateDefaultContext()
         return self.fk_context
+
+
+SURFACE_CELL = 0.04  # m: the side of the cubes the dense surface of a link is cut into
+
+
+@dc.dataclass(frozen=True)
+class SurfaceCells:
+    """The dense surface of an arm's links cut into cells SURFACE_CELL a side (in each body's
+    frame), each with its points and the sphere around them (ArmModel.surface_distance)."""
+    bodies: tuple  # (body name, Body) in the plant's order
+    points: dict  # body name -> [points (n, 3) of each cell]
+    centres: dict  # body name -> (cells, 3)
+    radii: dict  # body name -> (cells,)
+
+
+def surface_cells(plant, model, surface_in_body: dict) -> SurfaceCells:
+    bodies, points, centres, radii = [], {}, {}, {}
+    for body_index in plant.GetBodyIndices(model):
+        body = plant.get_body(body_index)
+        p = surface_in_body.get(body.name())
+        if p is None or not len(p):
+            continue
+        _, cell_of = np.unique(np.floor(p / SURFACE_CELL).astype(int), axis=0,
+                               return_inverse=True)
+        cell_of = cell_of.ravel()
+        groups = [p[cell_of == c] for c in range(cell_of.max() + 1)]
+        mids = np.array([g.mean(axis=0) for g in groups])
+        bodies.append((body.name(), body))
+        points[body.name()] = groups
+        centres[body.name()] = mids
+        radii[body.name()] = np.array([np.max(np.linalg.norm(g - m, axis=1)) + 1e-9
+                                       for g, m in zip(groups, mids)])
+    return SurfaceCells(tuple(bodies), points, centres, radii)
 
 
 # The gripper's box in its grasp frame (the fingertip centre; the mount GRIPPER.finger_size[2]

@@ -12,9 +12,9 @@ import itertools
 import math
 
 import numpy as np
-from pydrake.math import RigidTransform
+from pydrake.math import RigidTransform, RotationMatrix
 
-from rearrange_drake.geometry import distance_to_box, obb_corners, obbs_overlap, rotation_2d
+from rearrange_drake.geometry import obb_corners, obbs_overlap, rotation_2d
 from rearrange_drake.lfd.table_paths import MIN_LFD_DISTANCE, lfd_path
 from rearrange_drake.models import TABLE_HEIGHT, load_catalogue
 from rearrange_drake.motion.arm_model import follow_ik, ik_branches, top_down_rotation
@@ -90,7 +90,7 @@ def held_clearance(arm, q, X_WG: RigidTransform, held: HeldBox, flip: float) -> 
     """Distance from the arm's links at q to the box of an object held with the grasp frame at
     X_WG (link surface points to the box; inf without links)."""
     X_OW = (X_WG @ held.X_GO(flip)).inverse()
-    return distance_to_box(X_OW.multiply(arm.dense_surface(q).T).T, held.lo, held.hi)
+    return arm.surface_distance(q, [(X_OW, held.lo, held.hi)])
 
 
 def plan_jaws(pick_yaw: float, place_yaw: float, arm, pick_xyz, place_xyz, path_xy, q_seed,
@@ -289,23 +289,13 @@ def neighbour_clearance(arm, chain, neighbours) -> float:
     if not len(neighbours) or not len(chain):
         return math.inf
     catalogue = load_catalogue()
-    boxes = []
+    boxes = []  # (X_FW, lo, hi) of each neighbour's box, F its frame on the table top
     for label, pose in neighbours:
         lo, hi = catalogue[label].bounds()
-        c, s = math.cos(pose[2]), math.sin(pose[2])
-        boxes.append((np.array([[c, s], [-s, c]]), np.array(pose[:2], float),
-                      np.array(lo[:2]), np.array(hi[:2]), hi[2]))
-    best = math.inf
-    for q in chain:
-        p = arm.dense_surface(q, arm.table_bodies)
-        for rotation, centre, lo, hi, top in boxes:  # the box in the neighbour's frame
-            local = (p[:, :2] - centre) @ rotation.T
-            out_xy = np.maximum(np.maximum(lo - local, local - hi), 0.0)
-            out_z = np.maximum(np.maximum(TABLE_HEIGHT - p[:, 2], p[:, 2] - TABLE_HEIGHT - top),
-                               0.0)
-            best = min(best, float(np.min(np.hypot(np.hypot(out_xy[:, 0], out_xy[:, 1]),
-                                                   out_z))))
-    return best
+        X_WF = RigidTransform(RotationMatrix.MakeZRotation(pose[2]), [pose[0], pose[1], 0.0])
+        boxes.append((X_WF.inverse(), np.array([lo[0], lo[1], TABLE_HEIGHT]),
+                      np.array([hi[0], hi[1], TABLE_HEIGHT + hi[2]])))
+    return min(arm.surface_distance(q, boxes, arm.table_bodies) for q in chain)
 
 
 def _travel(q_start, chain: list, parts: list) -> tuple:
