@@ -253,6 +253,24 @@ def test_a_transit_that_folds_the_fingers_into_the_arm_is_not_preferred(ur3):
         assert ur3.gripper_clearance(plan.q_above) >= SELF_CLEARANCE
 
 
+def test_a_carry_path_is_fitted_once(monkeypatch):
+    # Imagination's doable check, the planner and the executor all ask for a move's path; the
+    # TPGMM is fitted once and the path handed out read-only, the same as a fresh fit.
+    from rearrange_drake.lfd.table_paths import lfd_path
+    pick, place = np.array([0.0512, -0.2101]), np.array([-0.1307, -0.1553])
+    fresh = lfd_path(pick, place)
+    fits = []
+    monkeypatch.setattr(jaws, "lfd_path", lambda a, b: fits.append(1) or lfd_path(a, b))
+    jaws._carry_path.cache_clear()
+    first = jaws.carry_path(pick, place)
+    again = jaws.carry_path(list(pick), tuple(place))
+    assert len(fits) == 1 and again is first
+    np.testing.assert_array_equal(first, fresh)
+    with pytest.raises(ValueError):
+        first[0, 0] = 1.0
+    jaws._carry_path.cache_clear()
+
+
 @pytest.mark.parametrize("arm_name", ["ur3", "tiago"])
 def test_the_surface_distance_skips_only_what_cannot_be_nearer(arm_name, request):
     # ArmModel.surface_distance reads only the cells of the links that could be nearer than

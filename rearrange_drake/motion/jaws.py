@@ -8,6 +8,7 @@ jaw orientations at the pick (the jaws are symmetric) the one IK finds for both 
 """
 
 import dataclasses as dc
+import functools
 import itertools
 import math
 
@@ -175,7 +176,21 @@ def move_geometry(label: str, pick, place, table_height: float | None = None,
     place_xy = grasp_point_xy(cls, place[:2], place[2], slide)
     top = TABLE_HEIGHT if table_height is None else table_height
     return MoveGeometry(pick_xy, place_xy, top + fingertip_height(cls, raised),
-                        lfd_path(pick_xy, place_xy), carry_height(pick_xy, place_xy))
+                        carry_path(pick_xy, place_xy), carry_height(pick_xy, place_xy))
+
+
+def carry_path(pick_xy, place_xy) -> np.ndarray:
+    """The LfD path (lfd.table_paths.lfd_path) between two grasp points, read-only: a move's
+    path is asked for by imagination (doable), the planner and the executor in turn, and a
+    TPGMM fit costs tens of milliseconds (test_motion: test_a_carry_path_is_fitted_once)."""
+    return _carry_path(*map(float, pick_xy), *map(float, place_xy))
+
+
+@functools.lru_cache(maxsize=512)
+def _carry_path(x0: float, y0: float, x1: float, y1: float) -> np.ndarray:
+    path = lfd_path(np.array([x0, y0]), np.array([x1, y1]))
+    path.flags.writeable = False
+    return path
 
 
 def move_jaw_plans(label: str, pick, place, arm, q_seed, g: MoveGeometry, neighbours=(),
