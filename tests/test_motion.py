@@ -2,6 +2,7 @@
 differential IK along them."""
 
 import dataclasses as dc
+import itertools
 import math
 
 import numpy as np
@@ -297,6 +298,32 @@ def test_the_surface_distance_skips_only_what_cannot_be_nearer(arm_name, request
         assert arm.surface_distance(q, boxes, arm.table_bodies) == pytest.approx(full, abs=1e-12)
     assert near >= 3  # (the cases include arms folded near their gripper)
     assert arm.surface_distance(arm.home, []) == math.inf
+
+
+def test_a_wrist_turned_the_other_way_round_keeps_the_fingers_off_the_arm(ur3):
+    # Dense random_both_0: from above a banana (wrist 2 at +pi/2) the UR3 went for a cup
+    # beside its base; every jaw plan's IK branch had wrist 2 half a turn away (+3 pi/2), and
+    # turning it that way round swung the open fingers into the forearm, where they jammed
+    # (6 arm self-contacts, the grasp closed on nothing). Turned the other way round, to
+    # -pi/2, the same poses are reached with the fingers 48 mm off the arm.
+    from rearrange_drake.motion.jaws import SELF_CLEARANCE
+    from rearrange_drake.motion.schedule import transit_self_clearance, turned_twins
+    q_seed = np.array([-3.648159, -1.882722, -1.738512, -1.089256, 1.570795, -5.214521])
+    move = Move(0, "cup", "ur3", (-0.102067, -0.226258, -1.749819),
+                (-0.101877, -0.226166, -0.011766), False)
+    g = move_geometry(move.label, move.pick, move.place)
+    plans = list(itertools.islice(move_jaw_plans(move.label, move.pick, move.place, ur3,
+                                                 q_seed, g), 4))
+    assert plans and all(transit_self_clearance(ur3, q_seed, p.q_above) < SELF_CLEARANCE
+                         for p in plans)
+    for plan in plans:  # a twin is the same grasp pose, one joint a whole turn away
+        for twin in turned_twins(ur3, q_seed, plan):
+            assert np.count_nonzero(np.abs(twin.q_above - plan.q_above) > 1e-9) == 1
+            np.testing.assert_allclose(ur3.grasp_pose(twin.q_above).GetAsMatrix4(),
+                                       ur3.grasp_pose(plan.q_above).GetAsMatrix4(), atol=1e-9)
+    chosen = schedule_move(move, ur3, 0.0, q_seed)
+    assert chosen.tracked
+    assert transit_self_clearance(ur3, q_seed, chosen.q_above) >= SELF_CLEARANCE
 
 
 def test_a_move_differential_ik_follows_folded_is_not_tracked(ur3):

@@ -4,6 +4,7 @@ follows it as execution runs it."""
 
 import dataclasses as dc
 import itertools
+import math
 
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
@@ -147,6 +148,9 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
                                                  q_seed, g, move.neighbours, move.grasp_slide,
                                                  move.grasp_raise),
                                   MAX_ROLLOUTS))
+    if plans and all(transit_self_clearance(arm, q_seed, jaws.q_above) < SELF_CLEARANCE
+                     for jaws in plans):
+        plans += [twin for jaws in plans for twin in turned_twins(arm, q_seed, jaws)]
     # Those whose transit there keeps the arm's links off its gripper first (folded back, the
     # fingers jam against the upper arm), then those that keep the arm's links off the
     # neighbours (else the one that comes least close), then the soonest done: getting there
@@ -215,6 +219,27 @@ def _push_schedule(jaws: JawPlan, start, end, z: float, t0: float, pace: float,
     _straight(keys, times, at(end, 0.0), PUSH_PACE * _duration(keys[-1], at(end, 0.0), pace))
     _straight(keys, times, at(end, APPROACH), _duration(keys[-1], at(end, APPROACH), pace))
     return MoveSchedule(times, keys, [t0], [0.0], path, times[-1], jaws.q_above)
+
+
+def turned_twins(arm, q_seed, jaws: JawPlan) -> list:
+    """The jaw plan with one joint of its q_above a whole turn the other way, for each joint
+    that turns more than a quarter turn from q_seed and has the range for it: the same poses
+    all along the move (a whole turn moves no link), reached by turning that joint the other
+    way round. Half a turn of a UR3's wrist is nearest either way; one way swings the gripper
+    into the forearm, the other clears it (dense random_both_0: the fingers jammed on the
+    forearm on the way to a cup beside the base; test_motion:
+    test_a_wrist_turned_the_other_way_round_keeps_the_fingers_off_the_arm)."""
+    out = []
+    q_seed = np.asarray(q_seed, float)
+    lower, upper = arm.lower + arm.margins, arm.upper - arm.margins
+    for k in range(len(q_seed)):
+        step = jaws.q_above[k] - q_seed[k]
+        twin = jaws.q_above[k] - math.copysign(2 * math.pi, step)
+        if abs(step) > math.pi / 2 and lower[k] <= twin <= upper[k]:
+            q = np.array(jaws.q_above, float)
+            q[k] = twin
+            out.append(dc.replace(jaws, q_above=q))
+    return out
 
 
 TRANSIT_SAMPLES = 20  # joints checked along a transit's line for transit_self_clearance
