@@ -110,43 +110,41 @@ class ArmModel:
         than the best found so far is not looked at, which leaves most of a link far from the
         box unread (test_motion: test_the_surface_distance_skips_only_what_cannot_be_nearer).
         inf without points or boxes."""
-        cells = self._surface_cells()
+        chosen = self._surface_cells().of(bodies)
+        if not chosen.bodies or not len(boxes):
+            return math.inf
         context = self._scratch_context()
         self.plant.SetPositions(context, q)
-        poses, bounds = [], []  # per (box, body): the body's pose in the box's frame
-        for body_name, body in cells.bodies:
-            if bodies is not None and body_name not in bodies:
-                continue
-            X_WB = self.plant.EvalBodyPoseInWorld(context, body)
-            for k, (X_FW, lo, hi) in enumerate(boxes):
-                X_FB = (X_FW @ X_WB).GetAsMatrix34()
-                centres = cells.centres[body_name] @ X_FB[:, :3].T + X_FB[:, 3]
-                outside = np.maximum(np.maximum(lo - centres, centres - hi), 0.0)
-                # (less a hair: the points are transformed otherwise below)
-                bounds.append(np.sqrt(np.einsum("ij,ij->i", outside, outside))
-                              - cells.radii[body_name] - 1e-9)
-                poses.append((body_name, X_WB, k))
-        if not bounds:
-            return math.inf
-        lower = np.concatenate(bounds)
-        owner = np.repeat(np.arange(len(poses)), [len(b) for b in bounds])
-        first = np.cumsum([0] + [len(b) for b in bounds])
+        X_WB = [self.plant.EvalBodyPoseInWorld(context, body) for _, body in chosen.bodies]
+        # Every cell's centre in every box's frame at once: (boxes, cells, 3).
+        W = np.array([X.GetAsMatrix4() for X in X_WB])
+        F = np.array([X_FW.GetAsMatrix4()[:3] for X_FW, _, _ in boxes])
+        M = np.einsum("kij,bjl->kbil", F, W)[:, chosen.owner]  # (boxes, cells, 3, 4)
+        centres = np.einsum("knij,nj->kni", M[..., :3], chosen.centres) + M[..., 3]
+        lo = np.array([box[1] for box in boxes], float)[:, None, :]
+        hi = np.array([box[2] for box in boxes], float)[:, None, :]
+        outside = np.maximum(np.maximum(lo - centres, centres - hi), 0.0)
+        # (less a hair: the points are transformed otherwise below)
+        lower = (np.sqrt(np.einsum("kni,kni->kn", outside, outside)) - chosen.radii
+                 - 1e-9).ravel()
+        n = len(chosen.radii)
 
-        def distance(pose: int, cells_at: np.ndarray) -> float:  # of some cells of one pose
-            body_name, X_WB, k = poses[pose]
-            X_FW, lo, hi = boxes[k]
-            points = np.vstack([cells.points[body_name][c] for c in cells_at])
-            return distance_to_box(X_FW.multiply(X_WB.multiply(points.T)).T, lo, hi)
+        def distance(k: int, cells_at: np.ndarray) -> float:  # of some cells of one body
+            b = chosen.owner[cells_at[0]]
+            X_FW, box_lo, box_hi = boxes[k]
+            points = np.vstack([chosen.points[c] for c in cells_at])
+            return distance_to_box(X_FW.multiply(X_WB[b].multiply(points.T)).T, box_lo, box_hi)
 
-        # The nearest-looking cell first; then, at once per body, every cell that could
-        # still be nearer than it (one that cannot is never read).
+        # The nearest-looking cell first; then, at once per box and body, every cell that
+        # could still be nearer than it (one that cannot is never read).
         i = int(np.argmin(lower))
-        best = distance(owner[i], [i - first[owner[i]]])
+        best = distance(i // n, np.array([i % n]))
         nearer = np.flatnonzero(lower < best)
-        for pose in np.unique(owner[nearer]):
-            at = nearer[(owner[nearer] == pose) & (nearer != i)] - first[pose]
-            if len(at):
-                best = min(best, distance(pose, at))
+        nearer = nearer[nearer != i]
+        group = (nearer // n) * len(chosen.bodies) + chosen.owner[nearer % n]
+        for g in np.unique(group):
+            at = nearer[group == g]
+            best = min(best, distance(int(at[0] // n), at % n))
         return best
 
     def _surface_cells(self) -> "SurfaceCells":
@@ -195,16 +193,33 @@ SURFACE_CELL = 0.04  # m: the side of the cubes the dense surface of a link is c
 
 @dc.dataclass(frozen=True)
 class SurfaceCells:
-    """The dense surface of an arm's links cut into cells SURFACE_CELL a side (in each body's
-    frame), each with its points and the sphere around them (ArmModel.surface_distance)."""
+    """The dense surface of some of an arm's links cut into cells SURFACE_CELL a side (in
+    each body's frame), each with its points and the sphere around them, all cells in one
+    array (ArmModel.surface_distance)."""
     bodies: tuple  # (body name, Body) in the plant's order
-    points: dict  # body name -> [points (n, 3) of each cell]
-    centres: dict  # body name -> (cells, 3)
-    radii: dict  # body name -> (cells,)
+    points: list  # per cell, its points (n, 3) in its body's frame
+    centres: np.ndarray  # (cells, 3)
+    radii: np.ndarray  # (cells,)
+    owner: np.ndarray  # (cells,): the index in bodies of each cell's body
+    subsets: dict = dc.field(default_factory=dict, compare=False)  # memo of `of`
+
+    def of(self, names) -> "SurfaceCells":
+        """The cells of the bodies named (all for None)."""
+        if names is None:
+            return self
+        key = frozenset(names)
+        if key not in self.subsets:
+            keep = [k for k, (name, _) in enumerate(self.bodies) if name in key]
+            cells = np.flatnonzero(np.isin(self.owner, keep))
+            self.subsets[key] = SurfaceCells(
+                tuple(self.bodies[k] for k in keep), [self.points[c] for c in cells],
+                self.centres[cells], self.radii[cells],
+                np.searchsorted(np.array(keep, int), self.owner[cells]))
+        return self.subsets[key]
 
 
 def surface_cells(plant, model, surface_in_body: dict) -> SurfaceCells:
-    bodies, points, centres, radii = [], {}, {}, {}
+    bodies, points, centres, radii, owner = [], [], [], [], []
     for body_index in plant.GetBodyIndices(model):
         body = plant.get_body(body_index)
         p = surface_in_body.get(body.name())
@@ -213,14 +228,16 @@ def surface_cells(plant, model, surface_in_body: dict) -> SurfaceCells:
         _, cell_of = np.unique(np.floor(p / SURFACE_CELL).astype(int), axis=0,
                                return_inverse=True)
         cell_of = cell_of.ravel()
-        groups = [p[cell_of == c] for c in range(cell_of.max() + 1)]
-        mids = np.array([g.mean(axis=0) for g in groups])
+        for c in range(cell_of.max() + 1):
+            group = p[cell_of == c]
+            mid = group.mean(axis=0)
+            points.append(group)
+            centres.append(mid)
+            radii.append(np.max(np.linalg.norm(group - mid, axis=1)) + 1e-9)
+            owner.append(len(bodies))
         bodies.append((body.name(), body))
-        points[body.name()] = groups
-        centres[body.name()] = mids
-        radii[body.name()] = np.array([np.max(np.linalg.norm(g - m, axis=1)) + 1e-9
-                                       for g, m in zip(groups, mids)])
-    return SurfaceCells(tuple(bodies), points, centres, radii)
+    return SurfaceCells(tuple(bodies), points, np.array(centres).reshape(-1, 3),
+                        np.array(radii), np.array(owner, int))
 
 
 # The gripper's box in its grasp frame (the fingertip centre; the mount GRIPPER.finger_size[2]
