@@ -148,24 +148,29 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
                                                  q_seed, g, move.neighbours, move.grasp_slide,
                                                  move.grasp_raise),
                                   MAX_ROLLOUTS))
-    if plans and all(transit_self_clearance(arm, q_seed, jaws.q_above) < SELF_CLEARANCE
-                     for jaws in plans):
-        plans += [twin for jaws in plans for twin in turned_twins(arm, q_seed, jaws)]
+    folds = [transit_self_clearance(arm, q_seed, jaws.q_above) < SELF_CLEARANCE
+             for jaws in plans]
+    if plans and all(folds):
+        twins = [twin for jaws in plans for twin in turned_twins(arm, q_seed, jaws)]
+        plans += twins
+        folds += [transit_self_clearance(arm, q_seed, twin.q_above) < SELF_CLEARANCE
+                  for twin in twins]
     # Those whose transit there keeps the arm's links off its gripper first (folded back, the
     # fingers jam against the upper arm), then those that keep the arm's links off the
     # neighbours (else the one that comes least close), then the soonest done: getting there
     # from q_seed (a jaw direction half a turn of the wrist away costs a second or two) plus
     # the move itself at full pace.
-    plans.sort(key=lambda jaws: (transit_self_clearance(arm, q_seed, jaws.q_above)
-                                 < SELF_CLEARANCE,
-                                 jaws.link_clearance < LINK_CLEARANCE,
-                                 -min(jaws.link_clearance, LINK_CLEARANCE),
-                                 _reach_time(arm, q_seed, jaws.q_above)
-                                 + _schedule(move, g, jaws, 0.0, 1.0, arm).end))
+    order = sorted(range(len(plans)), key=lambda k: (
+        folds[k], plans[k].link_clearance < LINK_CLEARANCE,
+        -min(plans[k].link_clearance, LINK_CLEARANCE),
+        _reach_time(arm, q_seed, plans[k].q_above)
+        + _schedule(move, g, plans[k], 0.0, 1.0, arm).end))
+    plans = [plans[k] for k in order]
     clear = [jaws.link_clearance >= LINK_CLEARANCE for jaws in plans]
     groups = ([j for j, c in zip(plans, clear) if c], [j for j, c in zip(plans, clear) if not c])
     for group in groups:
-        for pace in PACES:  # bounded: len(PACES) x MAX_ROLLOUTS rollouts in all
+        for pace in PACES:  # bounded: len(PACES) x the plans (MAX_ROLLOUTS, and their
+            # twins: at most one a joint each) rollouts in all
             for jaws in group:
                 schedule = _schedule(move, g, jaws, t0, pace, arm)
                 if tracks(arm, schedule):
