@@ -35,11 +35,14 @@ def _fmt(values) -> str:
     return " ".join(f"{v:.9g}" if abs(v) > 1e-12 else "0" for v in values)
 
 
-def _moment(v: float) -> str:
-    """An inertia entry: round-off (a product of inertia that is zero by symmetry comes out
-    1e-22 or 0 depending on the BLAS) written as 0, so the check is machine-independent
-    (test_models: test_generated_models_match_their_sources)."""
-    return f"{v:.6g}" if abs(v) > 1e-15 else "0"
+def _moments(inertia) -> list[tuple[str, str]]:
+    """The six inertia entries (name, text); round-off (a product of inertia that is zero by
+    symmetry comes out 1e-22 or 0 depending on the BLAS) written as 0, so the check is
+    machine-independent (test_models: test_generated_models_match_their_sources)."""
+    return [(name, f"{v:.6g}" if abs(v) > 1e-15 else "0")
+            for name, v in (("ixx", inertia[0, 0]), ("ixy", inertia[0, 1]),
+                            ("ixz", inertia[0, 2]), ("iyy", inertia[1, 1]),
+                            ("iyz", inertia[1, 2]), ("izz", inertia[2, 2]))]
 
 
 def _rpy_z_to(direction) -> tuple[float, float, float]:
@@ -140,9 +143,8 @@ def _urdf(robot_name, links, joints, collision_group) -> str:
         out.append("    <inertial>")
         out.append(f'      <origin xyz="{_fmt(com)}" rpy="0 0 0"/>')
         out.append(f'      <mass value="{link.mass:.6g}"/>')
-        i = inertia
-        out.append(f'      <inertia ixx="{_moment(i[0,0])}" ixy="{_moment(i[0,1])}" ixz="{_moment(i[0,2])}" '
-                   f'iyy="{_moment(i[1,1])}" iyz="{_moment(i[1,2])}" izz="{_moment(i[2,2])}"/>')
+        out.append("      <inertia " + " ".join(f'{name}="{text}"'
+                                                 for name, text in _moments(inertia)) + "/>")
         out.append("    </inertial>")
         for k, seg in enumerate(link.segments):
             geometry = f'<cylinder radius="{seg.radius:.6g}" length="{seg.length:.6g}"/>'
@@ -291,11 +293,9 @@ def _sdf_geometry(shape, size) -> str:
 
 
 def _sdf_inertial(mass, com, inertia) -> str:
-    i = inertia
     return (f"<inertial><pose>{_fmt(com)} 0 0 0</pose><mass>{mass:.6g}</mass><inertia>"
-            f"<ixx>{_moment(i[0,0])}</ixx><ixy>{_moment(i[0,1])}</ixy><ixz>{_moment(i[0,2])}</ixz>"
-            f"<iyy>{_moment(i[1,1])}</iyy><iyz>{_moment(i[1,2])}</iyz><izz>{_moment(i[2,2])}</izz>"
-            f"</inertia></inertial>")
+            + "".join(f"<{name}>{text}</{name}>" for name, text in _moments(inertia))
+            + "</inertia></inertial>")
 
 
 # Rigid-rigid pairs (objects on the table) fall back to point contact. SAP damps point contact

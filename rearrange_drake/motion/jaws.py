@@ -297,10 +297,10 @@ def _follows(arm, poses, q_start, carried=None) -> list | None:
 
 
 def neighbour_clearance(arm, chain, neighbours) -> float:
-    """The closest (m) the arm's moving links (ArmModel.dense_surface of its table_bodies: not
-    its mount, nor the gripper, which the jaw openings and the palm checks keep off them)
-    come, at any joints of the chain, to the box of one of neighbours ((label, (x, y, yaw)),
-    standing on the nominal table); inf without neighbours."""
+    """The closest (m) the arm's moving links (ArmModel.surface_distance of its
+    table_bodies: not its mount, nor the gripper, which the jaw openings and the palm checks
+    keep off them) come, at any joints of the chain, to the box of one of neighbours
+    ((label, (x, y, yaw)), standing on the nominal table); inf without neighbours."""
     if not len(neighbours) or not len(chain):
         return math.inf
     catalogue = load_catalogue()
