@@ -170,6 +170,34 @@ def test_the_park_pose_is_the_reachable_one_that_hides_least(ur3):
     np.testing.assert_array_equal(q, ur3.home)
 
 
+class _CameraSeeingNothing:  # every park candidate out of view
+    width, height = 640, 480
+
+    def project(self, p):
+        return -1.0, -1.0
+
+
+@pytest.mark.parametrize("reached_at", [(0.35, 0.45), (0.45,)])
+def test_a_higher_park_is_tried_only_when_none_is_reached(ur3, monkeypatch, reached_at):
+    from rearrange_drake.execution import parking
+    from rearrange_drake.models import TABLE_HEIGHT
+    asked = []
+
+    def solve_top_down(arm, xyz, yaw, seed):  # reaches only the heights of `reached_at`
+        height = round(xyz[2] - TABLE_HEIGHT, 6)
+        asked.append(height)
+        return arm.home if height in reached_at else None
+
+    monkeypatch.setattr(parking, "solve_top_down", solve_top_down)
+    candidates = parking.park_candidates(ur3, _CameraSeeingNothing())
+    offsets = len(parking.PARK_BACK) * len(parking.PARK_SIDE)
+    if 0.35 in reached_at:  # reached at the first height: the second is never asked
+        assert asked == [0.35] * offsets
+    else:
+        assert asked == [0.35] * offsets + [0.45] * offsets
+    assert len(candidates) == offsets
+
+
 def test_the_park_is_the_turn_of_each_joint_nearest_the_arm(ur3, monkeypatch):
     # The dense table random_both_2: the UR3 above a buffer spot parks; IK from its joints gave
     # the park a whole turn away in the shoulder lift (3.90) and first wrist (-6.19), and the

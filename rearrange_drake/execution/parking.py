@@ -12,7 +12,10 @@ from rearrange_drake.motion.jaws import SELF_CLEARANCE
 from rearrange_drake.motion.schedule import transit_self_clearance
 
 PARK_HEIGHT = 0.35  # m above the table
-PARK_HEIGHTS = (PARK_HEIGHT, PARK_HEIGHT + 0.1)  # tried in turn
+# Tried in turn: a higher park only for an arm that reaches none at PARK_HEIGHT (neither a
+# UR3 nor TIAGo reaches one 0.45 m up beside its base: 20 candidates of 20 failed IK solves each,
+# 1.3 s a run for nothing; test_execution: test_a_higher_park_is_tried_only_when_none_is_reached)
+PARK_HEIGHTS = (PARK_HEIGHT, PARK_HEIGHT + 0.1)
 PARK_BACK = (0.05, 0.15, 0.0, 0.1)  # m outward from the arm's base (away from the table centre)
 PARK_SIDE = (0.15, -0.15, 0.25, -0.25, 0.0)  # m sideways from it
 
@@ -40,12 +43,15 @@ def table_hider(camera):
 
 def park_candidates(arm: ArmModel, camera) -> list[RigidTransform]:
     """Gripper poses beside the arm's base that the camera does not see and the arm can reach
-    (IK-checked, bounded by the offsets tried): park_target picks among them at each park."""
+    (IK-checked, bounded by the offsets tried), at the first of PARK_HEIGHTS that has any:
+    park_target picks among them at each park."""
     base = arm.X_WB.translation()
     outward = np.array([base[0], base[1]]) / max(np.linalg.norm(base[:2]), 1e-9)
     lateral = np.array([-outward[1], outward[0]])
     out = []
     for height in PARK_HEIGHTS:
+        if out:
+            break
         z = TABLE_HEIGHT + height
         for back in PARK_BACK:
             for side in PARK_SIDE:
