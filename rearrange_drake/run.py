@@ -97,17 +97,19 @@ def run_scenario(scenario: Scenario, out_dir, progress: Progress | None = None) 
 
     The folder is checked first (OutputError, before anything is simulated). Files are
     written to a temporary folder beside it and moved in at the end, so an interrupted run
-    never leaves a half-written output behind.
+    never leaves a half-written output behind. out_dir None: nothing is rendered or written,
+    the report is all (a batch run that keeps no outputs: its figures are the report's;
+    test_run: test_a_run_without_a_folder_reports_the_same_and_writes_nothing).
     """
     progress = progress or Progress(enabled=False)
-    out_dir = check_out_dir(out_dir)
+    out_dir = None if out_dir is None else check_out_dir(out_dir)
     timings: dict[str, float] = {}
     wall_start = time.perf_counter()
     cap = max_duration_for(scenario.simulation, len(scenario.objects))
 
     progress.stage("build station")
     with _timed(timings, "build_s"):
-        meshcat = Meshcat() if scenario.outputs.replay else None
+        meshcat = Meshcat() if scenario.outputs.replay and out_dir is not None else None
         station, rearrangement, contacts, simulator = build_simulation(scenario, meshcat)
     context = simulator.get_mutable_context()
     station_context = station.diagram.GetMyContextFromRoot(context)
@@ -115,7 +117,7 @@ def run_scenario(scenario: Scenario, out_dir, progress: Progress | None = None) 
 
     progress.stage("render initial image")
     with _timed(timings, "render_s"):
-        initial_rgb = color_image_array(station, station_context)
+        initial_rgb = None if out_dir is None else color_image_array(station, station_context)
         initial_poses = {name: object_pose_record(station, plant_context, name)
                          for name in station.objects}
 
@@ -125,8 +127,9 @@ def run_scenario(scenario: Scenario, out_dir, progress: Progress | None = None) 
 
     progress.stage("write outputs")
     with _timed(timings, "final_image_s"):
-        final_rgb = color_image_array(station, station.diagram.GetMyContextFromRoot(
-            parked_context(station, rearrangement, context)))
+        final_rgb = None if out_dir is None else color_image_array(
+            station, station.diagram.GetMyContextFromRoot(
+                parked_context(station, rearrangement, context)))
     source_context = rearrangement.source.GetMyContextFromRoot(context)
     execution = rearrangement.source.execution(source_context)
     goal = _output(rearrangement.imagination, "goal", context)
@@ -137,6 +140,10 @@ def run_scenario(scenario: Scenario, out_dir, progress: Progress | None = None) 
                         execution, last, _contact_log(contacts, context), cap,
                         context.get_time(), timings, rearrangement.timer)
     report = RunReport(data)
+    if out_dir is None:
+        report.data["files"] = []
+        report.data["wall_time_s"] = round(time.perf_counter() - wall_start, 3)
+        return report
     camera = station.camera_model()
     with _timed(timings, "figures_s"):
         images = figures.run_figures(report.data, camera, initial_rgb, final_rgb, goal.image,

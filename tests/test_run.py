@@ -33,6 +33,23 @@ def test_an_empty_table_ends_at_its_first_look(tmp_path):
     assert saved["objects"] == [] and saved["totals"]["position_error_m_mean"] is None
 
 
+def test_a_run_without_a_folder_reports_the_same_and_writes_nothing(tmp_path, monkeypatch):
+    # What a batch run that keeps no outputs does (batch.task.run_one): no image rendered, no
+    # figure drawn, no file written anywhere, the same report otherwise.
+    monkeypatch.chdir(tmp_path)
+    scenario = scenario_from_dict(EMPTY, "<empty>")
+    kept = run_scenario(scenario, tmp_path / "out").data
+    monkeypatch.setattr("rearrange_drake.run.color_image_array", None)  # never called
+    monkeypatch.setattr("tempfile.mkdtemp", None)
+    bare = run_scenario(scenario, None).data
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]
+    assert bare["files"] == [] and kept["files"]
+    for data in (bare, kept):  # wall-clock figures differ from run to run
+        del data["timings"], data["wall_time_s"], data["files"]
+        del data["simulation"]["realtime_factor"]
+    assert bare == kept
+
+
 @pytest.mark.slow
 def test_a_rerun_replaces_the_previous_outputs(tmp_path):
     out = tmp_path / "out"

@@ -5,7 +5,6 @@ retries; only a lost worker (killed, out of memory) is the engine's to report.""
 
 import os
 import socket
-import tempfile
 import time
 import traceback
 from pathlib import Path
@@ -58,16 +57,14 @@ def figures(report, wall_s: float, case: str, setup: str) -> dict:
 
 def run_one(spec: dict) -> dict:
     """Simulates one run (RunSpec.to_dict()) and returns its figures; its outputs go to
-    spec['keep'] when set, else to a temporary folder removed afterwards."""
+    spec['keep'] when set, else none are made (run_scenario without a folder)."""
     from rearrange_drake.run import run_scenario
     from rearrange_drake.scenario import apply_overrides, scenario_from_dict
 
     scenario = scenario_from_dict(apply_overrides(spec["raw"], ()), spec["source"])
-    with tempfile.TemporaryDirectory() as tmp:
-        out = Path(spec["keep"]) if spec.get("keep") else Path(tmp) / "run"
-        start = time.perf_counter()
-        report = run_scenario(scenario, out)
-        wall = time.perf_counter() - start
+    start = time.perf_counter()
+    report = run_scenario(scenario, Path(spec["keep"]) if spec.get("keep") else None)
+    wall = time.perf_counter() - start
     return figures(report, wall, scenario.name, spec["setup"])
 
 
