@@ -19,9 +19,6 @@ import io
 import textwrap
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
-from matplotlib.lines import Line2D
 
 from rearrange_drake.geometry import rotation_2d
 from rearrange_drake.models import TABLE_HEIGHT, load_catalogue
@@ -53,7 +50,18 @@ def point_px(camera, xy, z: float = TABLE_HEIGHT) -> np.ndarray:
     return camera.project(np.column_stack([xy, np.full(len(xy), z)])) - 0.5
 
 
+def _line(*args, **kwargs):
+    """A legend's matplotlib Line2D."""
+    from matplotlib.lines import Line2D
+    return Line2D(*args, **kwargs)
+
+
 def _figure(rgb: np.ndarray, title: str):
+    # matplotlib (0.4 s to import) only where a figure is drawn: a batch run that keeps no
+    # outputs, and its worker, never import it (test_run:
+    # test_a_run_without_a_folder_reports_the_same_and_writes_nothing)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
     fig = Figure(figsize=FIG_SIZE, dpi=DPI)
     FigureCanvasAgg(fig)
     ax = fig.add_axes((0.01, 0.1, 0.98, 0.8))
@@ -117,7 +125,7 @@ def initial_figure(data: dict, camera, rgb: np.ndarray) -> bytes:
         px = outline_px(camera, o["class"], p["xyz_m"][:2], p["yaw_rad"], p["xyz_m"][2])
         ax.plot(px[:, 0], px[:, 1], color=FINAL, lw=1.2)
         _label(ax, px, o["name"])
-    _legend(fig, [Line2D([], [], color=FINAL, lw=1.2, label="object (its true footprint)")])
+    _legend(fig, [_line([], [], color=FINAL, lw=1.2, label="object (its true footprint)")])
     return _png(fig)
 
 
@@ -154,11 +162,11 @@ def _goal_marks(ax, data: dict, camera, final_outline: bool = True) -> None:
 
 def _goal_legend(fig, final_label: str = "where it ended") -> None:
     _legend(fig, [
-        Line2D([], [], color=WITHIN, lw=1.4, ls=GOAL_DASH,
+        _line([], [], color=WITHIN, lw=1.4, ls=GOAL_DASH,
                label="goal, reached (within tolerance)"),
-        Line2D([], [], color=OUTSIDE, lw=1.4, ls=GOAL_DASH, label="goal, not reached"),
-        Line2D([], [], color=FINAL, lw=1.1, label=final_label),
-        Line2D([], [], color="#aaaaaa", lw=1.4, marker=">", markevery=[-1],
+        _line([], [], color=OUTSIDE, lw=1.4, ls=GOAL_DASH, label="goal, not reached"),
+        _line([], [], color=FINAL, lw=1.1, label=final_label),
+        _line([], [], color="#aaaaaa", lw=1.4, marker=">", markevery=[-1],
                label=f"goal -> end (x{ERROR_SCALE:g} under {100 * SCALED_BELOW:g} cm)")])
 
 
@@ -182,7 +190,7 @@ def imagined_figure(data: dict, camera, rgb: np.ndarray) -> bytes:
         px = outline_px(camera, s["class"], s["xy_m"], s["yaw_rad"], z)
         ax.plot(px[:, 0], px[:, 1], color=WITHIN, lw=1.2, ls=GOAL_DASH)
         _label(ax, px, s["class"], "#8ff0a0")
-    _legend(fig, [Line2D([], [], color=WITHIN, lw=1.2, ls=GOAL_DASH, label="goal slot")])
+    _legend(fig, [_line([], [], color=WITHIN, lw=1.2, ls=GOAL_DASH, label="goal slot")])
     return _png(fig)
 
 
@@ -200,12 +208,12 @@ def paths_figure(data: dict, camera, rgb: np.ndarray, records) -> bytes:
         ax.plot(px[:, 0], px[:, 1], color=colour, lw=1.8, ls="--" if record.buffer else "-")
         ax.plot(*px[0], marker="o", ms=5, color=colour)
         ax.plot(*px[-1], marker="o", ms=8, mfc="none", mew=1.6, color=colour)
-    handles = [Line2D([], [], color=ARM_COLOURS[k % len(ARM_COLOURS)], lw=1.8,
+    handles = [_line([], [], color=ARM_COLOURS[k % len(ARM_COLOURS)], lw=1.8,
                       label=f"{a} ({kinds[a]})") for k, a in enumerate(arms)]
-    handles += [Line2D([], [], color="#cccccc", marker="o", ls="", ms=5, label="pick"),
-                Line2D([], [], color="#cccccc", marker="o", ls="", ms=8, mfc="none",
+    handles += [_line([], [], color="#cccccc", marker="o", ls="", ms=5, label="pick"),
+                _line([], [], color="#cccccc", marker="o", ls="", ms=8, mfc="none",
                        label="place"),
-                Line2D([], [], color="#cccccc", ls="--", label="to a buffer spot")]
+                _line([], [], color="#cccccc", ls="--", label="to a buffer spot")]
     _legend(fig, handles)
     return _png(fig)
 

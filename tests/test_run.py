@@ -37,6 +37,13 @@ def test_a_run_without_a_folder_reports_the_same_and_writes_nothing(tmp_path, mo
     # What a batch run that keeps no outputs does (batch.task.run_one): no image rendered, no
     # figure drawn, no file written anywhere, the same report otherwise.
     monkeypatch.chdir(tmp_path)
+    import subprocess
+    import sys
+    # (in a fresh interpreter: this one has drawn figures already)
+    imported = subprocess.run([sys.executable, "-c", "import sys, rearrange_drake.batch.task, "
+                               "rearrange_drake.run; print('matplotlib' in sys.modules)"],
+                              capture_output=True, text=True, check=True).stdout.strip()
+    assert imported == "False"
     scenario = scenario_from_dict(EMPTY, "<empty>")
     kept = run_scenario(scenario, tmp_path / "out").data
     monkeypatch.setattr("rearrange_drake.run.color_image_array", None)  # never called
