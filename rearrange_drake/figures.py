@@ -163,11 +163,11 @@ def _goal_marks(ax, data: dict, camera, final_outline: bool = True) -> None:
 def _goal_legend(fig, final_label: str = "where it ended") -> None:
     _legend(fig, [
         _line([], [], color=WITHIN, lw=1.4, ls=GOAL_DASH,
-               label="goal, reached (within tolerance)"),
+              label="goal, reached (within tolerance)"),
         _line([], [], color=OUTSIDE, lw=1.4, ls=GOAL_DASH, label="goal, not reached"),
         _line([], [], color=FINAL, lw=1.1, label=final_label),
         _line([], [], color="#aaaaaa", lw=1.4, marker=">", markevery=[-1],
-               label=f"goal -> end (x{ERROR_SCALE:g} under {100 * SCALED_BELOW:g} cm)")])
+              label=f"goal -> end (x{ERROR_SCALE:g} under {100 * SCALED_BELOW:g} cm)")])
 
 
 def final_figure(data: dict, camera, rgb: np.ndarray) -> bytes:
@@ -209,10 +209,10 @@ def paths_figure(data: dict, camera, rgb: np.ndarray, records) -> bytes:
         ax.plot(*px[0], marker="o", ms=5, color=colour)
         ax.plot(*px[-1], marker="o", ms=8, mfc="none", mew=1.6, color=colour)
     handles = [_line([], [], color=ARM_COLOURS[k % len(ARM_COLOURS)], lw=1.8,
-                      label=f"{a} ({kinds[a]})") for k, a in enumerate(arms)]
+                     label=f"{a} ({kinds[a]})") for k, a in enumerate(arms)]
     handles += [_line([], [], color="#cccccc", marker="o", ls="", ms=5, label="pick"),
                 _line([], [], color="#cccccc", marker="o", ls="", ms=8, mfc="none",
-                       label="place"),
+                      label="place"),
                 _line([], [], color="#cccccc", ls="--", label="to a buffer spot")]
     _legend(fig, handles)
     return _png(fig)
