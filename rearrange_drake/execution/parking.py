@@ -9,7 +9,7 @@ from pydrake.math import RigidTransform
 from rearrange_drake.models import TABLE_HEIGHT, TABLE_SIZE
 from rearrange_drake.motion.arm_model import ArmModel, nearest_turn, solve_ik, solve_top_down
 from rearrange_drake.motion.jaws import SELF_CLEARANCE
-from rearrange_drake.motion.schedule import transit_self_clearance
+from rearrange_drake.motion.schedule import transit_clearances
 
 PARK_HEIGHT = 0.35  # m above the table
 # Tried in turn: a higher park only for an arm that reaches none at PARK_HEIGHT (neither a
@@ -105,8 +105,8 @@ def park_target(arm: ArmModel, candidates, q_now, hides_table=None
 
 def clear_of_itself(arm: ArmModel, q_now, q) -> float:
     """How far (m) the arm's links keep from its gripper at the park q and on the transit's
-    joint-space line there from q_now (transit_self_clearance), not counting what q_now
+    joint-space line there from q_now (transit_clearances), not counting what q_now
     itself lacks: an arm already folded onto its gripper is judged by where it goes."""
-    line = transit_self_clearance(arm, q_now, q)
-    start = arm.gripper_clearance(q_now)
-    return min(arm.gripper_clearance(q), line if line < start else math.inf)
+    along = transit_clearances(arm, q_now, q)  # from q_now (the first) to q (the last)
+    line = min(along)
+    return line if line < along[0] else along[-1]

@@ -254,9 +254,15 @@ def transit_self_clearance(arm, q_from, q_to) -> float:
     """The closest (m) the arm's links come to its gripper (ArmModel.gripper_clearance) along
     the joint-space line from q_from to q_to: the transit's crossing, between its short rises
     (test_motion: test_a_transit_that_folds_the_fingers_into_the_arm_is_not_preferred)."""
+    return min(transit_clearances(arm, q_from, q_to))
+
+
+def transit_clearances(arm, q_from, q_to) -> list[float]:
+    """ArmModel.gripper_clearance at TRANSIT_SAMPLES joints evenly along the joint-space line
+    from q_from to q_to, the first at q_from and the last at q_to exactly."""
     q_from, q_to = np.asarray(q_from, float), np.asarray(q_to, float)
-    return min(arm.gripper_clearance((1 - u) * q_from + u * q_to)
-               for u in np.linspace(0.0, 1.0, TRANSIT_SAMPLES))
+    return [arm.gripper_clearance((1 - u) * q_from + u * q_to)
+            for u in np.linspace(0.0, 1.0, TRANSIT_SAMPLES)]
 
 
 def tracks(arm, schedule: MoveSchedule) -> bool:
