@@ -173,11 +173,14 @@ def test_perception_system_captures_on_request(frame):
     simulator = Simulator(system, context)
     simulator.AdvanceTo(0.05)
     assert system.GetOutputPort("observation").Eval(context).capture_id == 0
+    assert simulator.get_num_unrestricted_updates() == 0  # polls with nothing asked: DidNothing
     request.GetMutableData().set_value(np.array([1.0]))  # ask for a capture
     simulator.AdvanceTo(0.1)
     obs = system.GetOutputPort("observation").Eval(context)
     assert obs.capture_id == 1 and len(obs.objects) == len(specs)
+    assert simulator.get_num_unrestricted_updates() == 1  # one frame: one update
     simulator.AdvanceTo(0.2)  # the counter did not rise: the latched observation stays
+    assert simulator.get_num_unrestricted_updates() == 1
     assert system.GetOutputPort("observation").Eval(context) is obs or \
         system.GetOutputPort("observation").Eval(context).capture_id == 1
 

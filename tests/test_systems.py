@@ -20,6 +20,7 @@ from rearrange_drake.scenario import load_scenario
 from rearrange_drake.scene import GoalSlot, Plan
 from rearrange_drake.station import make_station
 from rearrange_drake.systems.command_selector import JointCommandSelector
+from rearrange_drake.systems.imagination import no_goal
 from rearrange_drake.systems.lfd_source import LfdTrajectorySource
 from rearrange_drake.systems.planner import PlannerSystem
 
@@ -63,6 +64,26 @@ def test_planner_system_plans_once_per_capture(ur3):
     plan = planner.GetOutputPort("plan").Eval(context)
     assert plan.plan_id == 3 and [m.label for m in plan.moves] == ["fork"]
     assert plan.moves[0].arm == "ur3"
+
+
+def test_polls_that_find_nothing_new_change_no_state(ur3):
+    """A poll with nothing new returns DidNothing, so the Simulator applies no update (no copy
+    back, nothing downstream invalidated); the one poll that plans is the one update."""
+    planner = PlannerSystem(Reach([ur3]))
+    context = planner.CreateDefaultContext()
+    obs, goal = scene([observed(0, "fork", (-0.15, -0.15), 0.5)],
+                      [GoalSlot("fork", (-0.05, -0.18), math.pi / 2)], [0], capture_id=3)
+    planner.GetInputPort("observation").FixValue(context, AbstractValue.Make(obs))
+    goal_input = planner.GetInputPort("goal").FixValue(context, AbstractValue.Make(no_goal()))
+    simulator = Simulator(planner, context)
+    simulator.AdvanceTo(0.1)  # 11 polls, no goal yet
+    assert simulator.get_num_unrestricted_updates() == 0
+    goal_input.GetMutableData().set_value(goal)
+    simulator.AdvanceTo(0.2)
+    assert simulator.get_num_unrestricted_updates() == 1
+    assert planner.GetOutputPort("plan").Eval(context).plan_id == 3
+    simulator.AdvanceTo(0.3)  # planned already: the goal is not new
+    assert simulator.get_num_unrestricted_updates() == 1
 
 
 def test_joint_command_selector_picks_its_source():

@@ -8,7 +8,7 @@ If no imagined scene is valid, the next observation tries again with the next se
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import LeafSystem
+from pydrake.systems.framework import EventStatus, LeafSystem
 
 from rearrange_drake.imagination.imagine import imagine_goal, rematch
 from rearrange_drake.scene import GoalScene
@@ -41,11 +41,11 @@ class ImaginationSystem(LeafSystem):
             "goal", lambda: AbstractValue.Make(no_goal()), self._output,
             prerequisites_of_calc={self.abstract_state_ticket(self._goal)})
 
-    def _update(self, context, state) -> None:
+    def _update(self, context, state) -> EventStatus:
         obs = self._observation.Eval(context)
         served, attempts = context.get_discrete_state(self._counters).value()
         if obs.capture_id <= served:
-            return
+            return EventStatus.DidNothing()  # (systems: POLL_PERIOD)
         goal = context.get_abstract_state(self._goal).get_value()
         counters = state.get_mutable_discrete_state(self._counters)
         counters.SetAtIndex(0, obs.capture_id)
@@ -61,6 +61,7 @@ class ImaginationSystem(LeafSystem):
             # (test_run: test_an_empty_table_ends_at_its_first_look)
             new = no_goal(obs.error or "nothing on the table to tidy", obs.capture_id)
         state.get_mutable_abstract_state(self._goal).set_value(new)
+        return EventStatus.Succeeded()
 
     def _output(self, context, output) -> None:
         output.set_value(context.get_abstract_state(self._goal).get_value())

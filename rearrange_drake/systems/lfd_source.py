@@ -13,7 +13,7 @@ there is no direct feedthrough and the loop through capture_request is not algeb
 
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
-from pydrake.systems.framework import LeafSystem
+from pydrake.systems.framework import EventStatus, LeafSystem
 
 from rearrange_drake.execution.executor import Executor
 from rearrange_drake.execution.state import UPDATE_PERIOD, ArmReading, Execution, Readings
@@ -54,10 +54,13 @@ class LfdTrajectorySource(LeafSystem):
             self.DeclareVectorOutputPort(
                 f"{name}.gripper_width", 1, lambda c, o, a=name: o.SetFromVector(
                     [self._command(c, a).width_at(c.get_time())]), prerequisites_of_calc=ticket)
+        # These two are the execution's alone, not the time's: perception polls the request
+        # every POLL_PERIOD, and it is computed again only when the execution changes.
+        executed = {self.abstract_state_ticket(self._state)}
         self.DeclareVectorOutputPort("capture_request", 1, lambda c, o: o.SetFromVector(
-            [self.execution(c).capture]), prerequisites_of_calc=ticket)
+            [self.execution(c).capture]), prerequisites_of_calc=executed)
         self.DeclareVectorOutputPort("done", 1, lambda c, o: o.SetFromVector(
-            [1.0 if self.execution(c).done else 0.0]), prerequisites_of_calc=ticket)
+            [1.0 if self.execution(c).done else 0.0]), prerequisites_of_calc=executed)
 
     @property
     def executor(self) -> Executor:
@@ -75,11 +78,13 @@ class LfdTrajectorySource(LeafSystem):
             arms[name] = ArmReading(x[:nq], x[nq:], float(self._grip[name].Eval(context)[0]))
         return Readings(arms, self._plan.Eval(context))
 
-    def _update(self, context, state) -> None:
+    def _update(self, context, state) -> EventStatus:
         ex = self.execution(context)
         new, _ = self._executor.step(ex, self.readings(context), context.get_time())
-        if new is not ex:
-            state.get_mutable_abstract_state(self._state).set_value(new)
+        if new is ex:
+            return EventStatus.DidNothing()  # (systems: POLL_PERIOD)
+        state.get_mutable_abstract_state(self._state).set_value(new)
+        return EventStatus.Succeeded()
 
     def _command(self, context, arm):
         return self.execution(context).command(arm)

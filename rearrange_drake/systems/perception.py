@@ -14,7 +14,7 @@ import dataclasses as dc
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
-from pydrake.systems.framework import LeafSystem
+from pydrake.systems.framework import EventStatus, LeafSystem
 from pydrake.systems.sensors import ImageDepth32F, ImageLabel16I, ImageRgba8U
 
 from rearrange_drake.perception.fusion import fuse
@@ -66,16 +66,16 @@ class PerceptionSystem(LeafSystem):
             "observation", lambda: AbstractValue.Make(empty_observation(camera)),
             self._output, prerequisites_of_calc={self.abstract_state_ticket(self._observation)})
 
-    def _maybe_capture(self, context, state) -> None:
+    def _maybe_capture(self, context, state) -> EventStatus:
         progress = context.get_abstract_state(self._progress).get_value()
         t = context.get_time()
         if not progress.request:
             request = self._request.Eval(context)[0]
             if request <= context.get_discrete_state(self._served).GetAtIndex(0):
-                return
+                return EventStatus.DidNothing()  # (systems: POLL_PERIOD)
             progress = CaptureInProgress(int(request), (), t)
         if t + 1e-9 < progress.next_time:
-            return
+            return EventStatus.DidNothing()
         with self._timer.stage("perception"):
             frames = progress.frames + (self._frame(context, copy=self._frames > 1),)
             if len(frames) < self._frames:
@@ -86,6 +86,7 @@ class PerceptionSystem(LeafSystem):
                 state.get_mutable_discrete_state(self._served).SetAtIndex(0, progress.request)
                 progress = CaptureInProgress()
         state.get_mutable_abstract_state(self._progress).set_value(progress)
+        return EventStatus.Succeeded()
 
     def capture(self, context, capture_id: int) -> SceneObservation:
         """Renders (by evaluating the image inputs) and perceives one frame now."""

@@ -6,7 +6,7 @@ that sit outside tolerance of their slots are ordered and assigned to arms (plan
 """
 
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import LeafSystem
+from pydrake.systems.framework import EventStatus, LeafSystem
 
 from rearrange_drake.planning.planner import make_plan
 from rearrange_drake.scene import Plan, Tolerance
@@ -30,15 +30,16 @@ class PlannerSystem(LeafSystem):
             "plan", lambda: AbstractValue.Make(Plan((), 0)), self._output,
             prerequisites_of_calc={self.abstract_state_ticket(self._plan)})
 
-    def _update(self, context, state) -> None:
+    def _update(self, context, state) -> EventStatus:
         goal = self._goal.Eval(context)
         obs = self._observation.Eval(context)
         current = context.get_abstract_state(self._plan).get_value()
         if goal.capture_id <= current.plan_id or goal.capture_id != obs.capture_id:
-            return
+            return EventStatus.DidNothing()  # (systems: POLL_PERIOD)
         with self._timer.stage("planning"):
             plan = make_plan(obs, goal, self._reach, self._tolerance)
         state.get_mutable_abstract_state(self._plan).set_value(plan)
+        return EventStatus.Succeeded()
 
     def _output(self, context, output) -> None:
         output.set_value(context.get_abstract_state(self._plan).get_value())
