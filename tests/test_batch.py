@@ -354,6 +354,9 @@ def test_bench_e2e_reports_its_engine_and_issue_19s_metrics(tmp_path):
     assert m["runs_lost"] == 0 and res["targets"]["runs_lost"]["met"]
     assert m["realtime_factor_median"] > 0 and "realtime_factor_median" in res["targets"]
     assert "scaling_2_workers" not in m  # --scaling-runs 0: not measured, no target
+    machine = res["batch"]["machine"]  # the machine's speed before and after, no target
+    assert 0 < machine["reference_s_before"] < 5 and 0 < machine["reference_s_after"] < 5
+    assert "machine reference" in result.stdout
     (case,) = res["cases"]
     assert case["key"] == "one_fork|scenario|0" and case["sim_s"] == pytest.approx(3.0)
     assert read_records(out / RESULTS)[0][0]["key"] == case["key"]  # --out keeps the lines

@@ -134,6 +134,10 @@ def report(res: dict) -> str:
                      f"{c['bystander_disturbance_mm']:12.1f}  "
                      f"{robot if robot is not None else math.nan:11.1f}  "
                      f"{c['wall_s']:6.1f}  {c['realtime_factor']:.2f}")
+    machine = (res.get("batch") or {}).get("machine")
+    if machine:  # bench e2e: the machine's speed, to read the wall times against
+        lines.append(f"machine reference {machine['reference_s_before']:.3f} s before, "
+                     f"{machine['reference_s_after']:.3f} s after ({machine['reference']})")
     combos = (res.get("batch") or {}).get("grid", [])
     if combos:  # a parameter study: the headline figures per grid combination
         keys = ("runs", "within_tolerance_share", "position_error_cm_mean",

@@ -33,6 +33,10 @@ How issue 19's figures are measured:
   3 tiny runs by `rearrange-drake batch`, killed with its workers after its first result,
   then resumed with one of its workers killed mid-run; workers_killed says whether the kill
   happened (not where the workers are on another machine). Under `batch.drill`.
+- batch.machine (no target): how fast this machine is while the bench runs, for comparing
+  figures across days and machines (a shared machine's speed drifts by a half within the hour):
+  reference_s_before and reference_s_after, the wall seconds of machine_reference() just before
+  the cases and after everything else.
 """
 
 import argparse
@@ -52,6 +56,9 @@ MAX_BUFFER_SEEDS = 20  # seeds scanned at most for a table that needs a buffer m
 SCALING_DURATION = 15.0  # simulated s of each calibration run at most
 SCALING_OBJECTS = (3, 3)
 SCALING_SEED = 0  # the calibration table: every calibration run is a copy of it
+REFERENCE_SCENARIO = SCENARIOS / "cutlery_ur3.yaml"
+REFERENCE_S = 1.0  # simulated s of the machine reference (its plant's steps only)
+REFERENCE_REPEATS = 3
 
 
 def add_arguments(parser) -> None:
@@ -159,6 +166,32 @@ def _tables(args, overrides) -> list[tuple]:
     return tables
 
 
+def machine_reference() -> float:
+    """Wall seconds this machine takes, at best of REFERENCE_REPEATS, to simulate REFERENCE_S
+    s of the cutlery table's station alone (the plant's SAP steps with the objects at rest and
+    the arm held at home, nothing rendered, no Python system): the same work on every day and
+    every version of the planning code, so a run's real-time factor can be read against it."""
+    import time
+
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+
+    from rearrange_drake.scenario import load_scenario
+    from rearrange_drake.station import hold_home, make_station
+    station = make_station(load_scenario(REFERENCE_SCENARIO, ["camera.noise=none"]))
+    builder = DiagramBuilder()
+    builder.AddSystem(station.diagram)
+    hold_home(builder, station)
+    simulator = Simulator(builder.Build())
+    simulator.Initialize()
+    best = math.inf
+    for k in range(REFERENCE_REPEATS):  # bounded
+        start = time.perf_counter()
+        simulator.AdvanceTo((k + 1) * REFERENCE_S)
+        best = min(best, time.perf_counter() - start)
+    return round(best, 4)
+
+
 def run_case(spec) -> dict:
     """One run (a batch RunSpec) in this process -> its figures (batch.task.run_one)."""
     from rearrange_drake.batch.task import run_one
@@ -234,6 +267,7 @@ def run(args) -> dict:
     runs = build_runs(files=files, overrides=[*overrides, *cap], keep=args.keep)
     runs += build_runs(tables=_tables(args, overrides), keep=args.keep)
     progress = getattr(args, "progress", None)
+    reference_before = machine_reference()
     with tempfile.TemporaryDirectory() as tmp:
         outcome = run_batch(runs, Path(args.out or tmp), engine, retries=args.retries,
                             run_timeout=args.run_timeout, resume=args.resume,
@@ -253,4 +287,8 @@ def run(args) -> dict:
         extra["runs_lost"] += drill["lost"]
         extra["workers_killed"] = drill["workers_killed"]
         info["drill"] = drill
+    info["machine"] = {"reference_s_before": reference_before,
+                       "reference_s_after": machine_reference(),
+                       "reference": f"{REFERENCE_S:g} simulated s of {REFERENCE_SCENARIO.name}'s "
+                                    f"station at rest, best of {REFERENCE_REPEATS}"}
     return result("e2e", outcome.records, extra, info)
