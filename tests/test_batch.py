@@ -332,6 +332,7 @@ def test_scaling_is_two_batches_of_identical_runs_with_2_then_1_workers(monkeypa
     assert calibration["scaling_2_workers"] == pytest.approx(
         two["runs_per_hour"] / one["runs_per_hour"])
     assert 0.5 < calibration["scaling_2_workers"] < 2.5
+    assert all(0 < batch["reference_s_before"] < 5 for batch in (two, one))
 
 
 @pytest.mark.slow

@@ -36,7 +36,8 @@ How issue 19's figures are measured:
 - batch.machine (no target): how fast this machine is while the bench runs, for comparing
   figures across days and machines (a shared machine's speed drifts by a half within the hour):
   reference_s_before and reference_s_after, the wall seconds of machine_reference() just before
-  the cases and after everything else.
+  the cases and after everything else; each calibration batch under batch.scaling has its own
+  reference_s_before (a scaling ratio measured while the machine's speed moved says little).
 """
 
 import argparse
@@ -209,12 +210,15 @@ def scaling(engine_name: str, address, runs_n: int, progress=None) -> dict:
     runs = build_runs(tables=tables, overrides=["camera.noise=none"])
     batches, lost = {}, 0
     for workers in (2, 1):  # 2 first: neither batch finds a warm worker of the other's
+        # The machine's speed just before each batch: the ratio means little where it moved.
+        reference = machine_reference()
         with tempfile.TemporaryDirectory() as tmp:
             outcome = run_batch(runs, Path(tmp), make_engine(engine_name, workers, address),
                                 progress=progress, label=f"bench e2e: scaling, {workers} "
                                                          f"worker{'s' if workers > 1 else ''}")
         lost += outcome.lost
-        batches[workers] = {"workers": workers, "wall_s": round(outcome.wall_s, 2),
+        batches[workers] = {"workers": workers, "reference_s_before": reference,
+                            "wall_s": round(outcome.wall_s, 2),
                             "runs_per_hour": round(3600 * len(outcome.records)
                                                    / outcome.wall_s, 2),
                             "runs": [{k: r[k] for k in ("case", "sim_s", "wall_s", "worker")}
