@@ -33,8 +33,9 @@ How issue 19's figures are measured:
   3 tiny runs by `rearrange-drake batch`, killed with its workers after its first result,
   then resumed with one of its workers killed mid-run; workers_killed says whether the kill
   happened (not where the workers are on another machine). Under `batch.drill`.
-- batch.machine (no target): how fast this machine is while the bench runs, for comparing
-  figures across days and machines (a shared machine's speed drifts by a half within the hour):
+- batch.machine (no target): how fast the machine the bench runs on is (not a remote Ray
+  cluster's workers), for comparing figures across days and machines (a shared machine's speed
+  drifts by a half within the hour):
   reference_s_before and reference_s_after, the wall seconds of machine_reference() just before
   the cases and after everything else; each calibration batch under batch.scaling has its own
   reference_s_before (a scaling ratio measured while the machine's speed moved says little).
