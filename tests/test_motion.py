@@ -292,10 +292,14 @@ def test_the_surface_distance_skips_only_what_cannot_be_nearer(arm_name, request
         full = distance_to_box(X_GW.multiply(arm.dense_surface(
             q, arm.gripper_reach_bodies).T).T, *GRIPPER_BOX)
         assert arm.gripper_clearance(q) == full
+        for cap in (0.01, 0.05):  # capped: min(distance, cap), even where no point is read
+            assert arm.gripper_clearance(q, cap) == min(full, cap)
         near += full < 0.05
         points = arm.dense_surface(q, arm.table_bodies)
         full = min(distance_to_box(X_FW.multiply(points.T).T, lo, hi) for X_FW, lo, hi in boxes)
         assert arm.surface_distance(q, boxes, arm.table_bodies) == pytest.approx(full, abs=1e-12)
+        assert arm.surface_distance(q, boxes, arm.table_bodies, 0.05) == pytest.approx(
+            min(full, 0.05), abs=1e-12)
     assert near >= 3  # (the cases include arms folded near their gripper)
     assert arm.surface_distance(arm.home, []) == math.inf
 

@@ -106,7 +106,10 @@ def park_target(arm: ArmModel, candidates, q_now, hides_table=None
 def clear_of_itself(arm: ArmModel, q_now, q) -> float:
     """How far (m) the arm's links keep from its gripper at the park q and on the transit's
     joint-space line there from q_now (transit_clearances), not counting what q_now
-    itself lacks: an arm already folded onto its gripper is judged by where it goes."""
-    along = transit_clearances(arm, q_now, q)  # from q_now (the first) to q (the last)
+    itself lacks: an arm already folded onto its gripper is judged by where it goes. At most
+    SELF_CLEARANCE: park_target ranks the parks that come nearer by how near, and the others
+    all the same."""
+    # from q_now (the first) to q (the last)
+    along = transit_clearances(arm, q_now, q, SELF_CLEARANCE)
     line = min(along)
     return line if line < along[0] else along[-1]

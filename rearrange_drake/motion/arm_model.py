@@ -92,24 +92,27 @@ class ArmModel:
         return self._in_world(q, {b: p for b, p in self.surface_in_body.items()
                                   if bodies is None or b in bodies})
 
-    def gripper_clearance(self, q) -> float:
+    def gripper_clearance(self, q, cap: float = math.inf) -> float:
         """How far (m) the arm's own links (gripper_reach_bodies) keep from the gripper's box
         (palm and open fingers, from the fingertips up to the mount) at q: a joint-space
         transit that folds the arm back can swing the fingers into its upper arm, where they
         jam (random_both_2 of the dense tables: the UR3's fingers closed on its forearm and
         the grasp below came to nothing; test_motion:
-        test_a_transit_that_folds_the_fingers_into_the_arm_is_not_preferred)."""
+        test_a_transit_that_folds_the_fingers_into_the_arm_is_not_preferred). cap: as
+        surface_distance takes it."""
         return self.surface_distance(q, [(self.grasp_pose(q).inverse(), *GRIPPER_BOX)],
-                                     self.gripper_reach_bodies)
+                                     self.gripper_reach_bodies, cap)
 
-    def surface_distance(self, q, boxes, bodies=None) -> float:
+    def surface_distance(self, q, boxes, bodies=None, cap: float = math.inf) -> float:
         """The least distance (m) from the dense surface (of surface_in_body's links, or those
         of them named in bodies) at q to any of boxes ((X_FW, lo, hi): the axis-aligned box
         [lo, hi] in a frame F, X_FW the world's pose in F): distance_to_box of every point,
         but a cell of points (surface_cells) whose bounding sphere lies farther from the box
         than the best found so far is not looked at, which leaves most of a link far from the
         box unread (test_motion: test_the_surface_distance_skips_only_what_cannot_be_nearer).
-        inf without points or boxes."""
+        inf without points or boxes. With a cap, min(that distance, cap): where every cell's
+        bound clears the cap no point is read at all (a caller that only compares the
+        distance with a threshold passes it; most of a run's checks end there)."""
         chosen = self._surface_cells().of(bodies)
         if not chosen.bodies or not len(boxes):
             return math.inf
@@ -127,6 +130,8 @@ class ArmModel:
         # (less a hair: the points are transformed otherwise below)
         lower = (np.sqrt(np.einsum("kni,kni->kn", outside, outside)) - chosen.radii
                  - 1e-9).ravel()
+        if lower.min() >= cap:
+            return cap  # no point can lie nearer than the cap
         n = len(chosen.radii)
 
         def distance(k: int, cells_at: np.ndarray) -> float:  # of some cells of one body
@@ -145,7 +150,7 @@ class ArmModel:
         for g in np.unique(group):
             at = nearer[group == g]
             best = min(best, distance(int(at[0] // n), at % n))
-        return best
+        return min(best, cap)
 
     def _surface_cells(self) -> "SurfaceCells":
         if self.surface_cells is None:

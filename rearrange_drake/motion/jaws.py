@@ -87,11 +87,13 @@ def held_box(label: str, slide: float = 0.0, raised: float = 0.0) -> HeldBox:
                              fingertip_height(cls, raised)]))
 
 
-def held_clearance(arm, q, X_WG: RigidTransform, held: HeldBox, flip: float) -> float:
+def held_clearance(arm, q, X_WG: RigidTransform, held: HeldBox, flip: float,
+                   cap: float = math.inf) -> float:
     """Distance from the arm's links at q to the box of an object held with the grasp frame at
-    X_WG (link surface points to the box; inf without links)."""
+    X_WG (link surface points to the box; inf without links), at most cap
+    (ArmModel.surface_distance)."""
     X_OW = (X_WG @ held.X_GO(flip)).inverse()
-    return arm.surface_distance(q, [(X_OW, held.lo, held.hi)])
+    return arm.surface_distance(q, [(X_OW, held.lo, held.hi)], cap=cap)
 
 
 def plan_jaws(pick_yaw: float, place_yaw: float, arm, pick_xyz, place_xyz, path_xy, q_seed,
@@ -138,9 +140,11 @@ def jaw_plans(pick_yaw: float, place_yaw: float, arm, pick_xyz, place_xyz, path_
             parts += [carry_poses, _vertical(place_xyz, z + carry, z, a + turn),
                       _vertical(place_xyz, z, z + approach, a + turn)]
             options.append((turn, parts))
+        # Branches not folded onto the fingers (the clearance only compared with the
+        # threshold, so capped there).
         branches = (q for q in ik_branches(arm, _top_down(pick_xyz, z + approach, a), q_seed,
                                            MAX_JOINT_STEP)
-                    if arm.gripper_clearance(q) >= SELF_CLEARANCE)  # not folded onto the fingers
+                    if arm.gripper_clearance(q, SELF_CLEARANCE) >= SELF_CLEARANCE)
         # Lazily: a later branch is solved only when the ones before fail.
         for q_above in itertools.islice(branches, MAX_BRANCHES):
             for turn, parts in options:
@@ -289,7 +293,8 @@ def _follows(arm, poses, q_start, carried=None) -> list | None:
                 or arm.table_clearance(q_next) < ARM_TABLE_CLEARANCE):
             return None
         if (carried is not None and carried[2] <= k < carried[3]
-                and held_clearance(arm, q_next, pose, carried[0], carried[1]) < HELD_CLEARANCE):
+                and held_clearance(arm, q_next, pose, carried[0], carried[1],
+                                   HELD_CLEARANCE) < HELD_CLEARANCE):
             return None
         chain.append(q_next)
         q = q_next

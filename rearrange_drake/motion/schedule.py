@@ -148,13 +148,11 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
                                                  q_seed, g, move.neighbours, move.grasp_slide,
                                                  move.grasp_raise),
                                   MAX_ROLLOUTS))
-    folds = [transit_self_clearance(arm, q_seed, jaws.q_above) < SELF_CLEARANCE
-             for jaws in plans]
+    folds = [_folds(arm, q_seed, jaws.q_above) for jaws in plans]
     if plans and all(folds):
         twins = [twin for jaws in plans for twin in turned_twins(arm, q_seed, jaws)]
         plans += twins
-        folds += [transit_self_clearance(arm, q_seed, twin.q_above) < SELF_CLEARANCE
-                  for twin in twins]
+        folds += [_folds(arm, q_seed, twin.q_above) for twin in twins]
     # Those whose transit there keeps the arm's links off its gripper first (folded back, the
     # fingers jam against the upper arm), then those that keep the arm's links off the
     # neighbours (else the one that comes least close), then the soonest done: getting there
@@ -250,18 +248,25 @@ def turned_twins(arm, q_seed, jaws: JawPlan) -> list:
 TRANSIT_SAMPLES = 20  # joints checked along a transit's line for transit_self_clearance
 
 
-def transit_self_clearance(arm, q_from, q_to) -> float:
+def _folds(arm, q_from, q_to) -> bool:
+    """Whether the transit from q_from to q_to brings the arm's links within SELF_CLEARANCE
+    of its gripper (only the threshold matters: the clearance capped there)."""
+    return transit_self_clearance(arm, q_from, q_to, SELF_CLEARANCE) < SELF_CLEARANCE
+
+
+def transit_self_clearance(arm, q_from, q_to, cap: float = math.inf) -> float:
     """The closest (m) the arm's links come to its gripper (ArmModel.gripper_clearance) along
-    the joint-space line from q_from to q_to: the transit's crossing, between its short rises
-    (test_motion: test_a_transit_that_folds_the_fingers_into_the_arm_is_not_preferred)."""
-    return min(transit_clearances(arm, q_from, q_to))
+    the joint-space line from q_from to q_to, at most cap: the transit's crossing, between its
+    short rises (test_motion: test_a_transit_that_folds_the_fingers_into_the_arm_is_not_
+    preferred)."""
+    return min(transit_clearances(arm, q_from, q_to, cap))
 
 
-def transit_clearances(arm, q_from, q_to) -> list[float]:
-    """ArmModel.gripper_clearance at TRANSIT_SAMPLES joints evenly along the joint-space line
-    from q_from to q_to, the first at q_from and the last at q_to exactly."""
+def transit_clearances(arm, q_from, q_to, cap: float = math.inf) -> list[float]:
+    """ArmModel.gripper_clearance (at most cap) at TRANSIT_SAMPLES joints evenly along the
+    joint-space line from q_from to q_to, the first at q_from and the last at q_to exactly."""
     q_from, q_to = np.asarray(q_from, float), np.asarray(q_to, float)
-    return [arm.gripper_clearance((1 - u) * q_from + u * q_to)
+    return [arm.gripper_clearance((1 - u) * q_from + u * q_to, cap)
             for u in np.linspace(0.0, 1.0, TRANSIT_SAMPLES)]
 
 
@@ -287,7 +292,7 @@ def tracks(arm, schedule: MoveSchedule) -> bool:
             steps += 1
             if steps % LAG_CHECK_STEPS == 0 and (
                     _lag(arm, q, poses.GetPose(t))[0] > TRACK_PATH_TOLERANCE
-                    or arm.gripper_clearance(q) < SELF_CLEARANCE):
+                    or arm.gripper_clearance(q, SELF_CLEARANCE) < SELF_CLEARANCE):
                 return False
         position, angle = _lag(arm, q, poses.GetPose(check))
         if position > TRACK_TOLERANCE or angle > TRACK_ANGLE_TOLERANCE:
