@@ -302,6 +302,7 @@ def test_the_surface_distance_skips_only_what_cannot_be_nearer(arm_name, request
             min(full, 0.05), abs=1e-12)
     assert near >= 3  # (the cases include arms folded near their gripper)
     assert arm.surface_distance(arm.home, []) == math.inf
+    assert arm.surface_distance(arm.home, [], cap=0.01) == 0.01  # min(inf, cap)
 
 
 def test_a_wrist_turned_the_other_way_round_keeps_the_fingers_off_the_arm(ur3):

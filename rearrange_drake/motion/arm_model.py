@@ -115,7 +115,7 @@ class ArmModel:
         distance with a threshold passes it; most of a run's checks end there)."""
         chosen = self._surface_cells().of(bodies)
         if not chosen.bodies or not len(boxes):
-            return math.inf
+            return cap  # min(inf, cap)
         context = self._scratch_context()
         self.plant.SetPositions(context, q)
         X_WB = [self.plant.EvalBodyPoseInWorld(context, body) for _, body in chosen.bodies]

@@ -91,7 +91,7 @@ def held_clearance(arm, q, X_WG: RigidTransform, held: HeldBox, flip: float,
                    cap: float = math.inf) -> float:
     """Distance from the arm's links at q to the box of an object held with the grasp frame at
     X_WG (link surface points to the box; inf without links), at most cap
-    (ArmModel.surface_distance)."""
+    (ArmModel.surface_distance: cap without links)."""
     X_OW = (X_WG @ held.X_GO(flip)).inverse()
     return arm.surface_distance(q, [(X_OW, held.lo, held.hi)], cap=cap)
 
