@@ -4,7 +4,6 @@
     builder.AddSystem(station.diagram)
     rearrangement = add_rearrangement(builder, station)
     simulator = Simulator(builder.Build())
-    rearrangement.initialize(simulator.get_mutable_context())
 
 The one place the diagram of shared/DESIGN.md is built; a user's larger simulation calls it the
 same way, around its own systems. It builds each system from the scenario and connects ports;
@@ -13,8 +12,6 @@ what the systems do lives in the algorithm packages they wrap.
 
 import dataclasses as dc
 import functools
-
-from pydrake.multibody.inverse_kinematics import DifferentialInverseKinematicsIntegrator
 
 from rearrange_drake.execution.parking import park_candidates, table_hider
 from rearrange_drake.imagination.imagine import make_imaginer
@@ -26,8 +23,6 @@ from rearrange_drake.planning.planner import palm_fits
 from rearrange_drake.rendering import LayoutRenderer
 from rearrange_drake.robots import one_arm_reaches
 from rearrange_drake.station import Station, base_pose
-from rearrange_drake.systems.command_selector import JointCommandSelector
-from rearrange_drake.systems.diff_ik import make_diff_ik
 from rearrange_drake.systems.imagination import ImaginationSystem
 from rearrange_drake.systems.lfd_source import LfdTrajectorySource
 from rearrange_drake.systems.perception import PerceptionSystem
@@ -42,14 +37,8 @@ class Rearrangement:
     imagination: ImaginationSystem
     planner: PlannerSystem
     source: LfdTrajectorySource
-    diff_ik: dict  # arm name -> DifferentialInverseKinematicsIntegrator
     arms: dict  # arm name -> ArmModel
     timer: StageTimer  # wall seconds per stage, for reports
-
-    def initialize(self, root_context) -> None:
-        """Starts every differential IK at its arm's home posture."""
-        for name, ik in self.diff_ik.items():
-            ik.SetPositions(ik.GetMyMutableContextFromRoot(root_context), self.arms[name].home)
 
 
 def add_rearrangement(builder, station: Station, scenario=None,
@@ -76,9 +65,9 @@ def add_rearrangement(builder, station: Station, scenario=None,
         arms, parks, ex.max_rounds, hides_table=table_hider(camera), timer=timer))
 
     _connect_observation_loop(builder, station, perception, imagination, planner, source)
-    diff_ik = {name: _add_arm_command(builder, station, source, name, arm)
-               for name, arm in arms.items()}
-    return Rearrangement(perception, imagination, planner, source, diff_ik, arms, timer)
+    for name in arms:
+        _connect_arm_command(builder, station, source, name)
+    return Rearrangement(perception, imagination, planner, source, arms, timer)
 
 
 def capture_frames(scenario) -> int:
@@ -122,29 +111,16 @@ def _connect_observation_loop(builder, station, perception, imagination, planner
                     perception.GetInputPort("capture_request"))
 
 
-def _add_arm_command(builder, station, source, name: str,
-                     arm: ArmModel) -> DifferentialInverseKinematicsIntegrator:
-    """One arm's command path: the source's pose through differential IK, or its joint
-    command during transits (which differential IK meanwhile follows), into the station's
-    <arm>.position; the jaws' width into <arm>.gripper_width; the arm's state back."""
+def _connect_arm_command(builder, station, source, name: str) -> None:
+    """One arm's command path: the source's joint command (transits, and each move's
+    differential IK rolled out along its poses) into the station's <arm>.position, the jaws'
+    width into <arm>.gripper_width; the arm's state back."""
     d = station.diagram
-    ik = _add(builder, f"{name}.diff_ik", make_diff_ik(arm))
-    builder.Connect(source.GetOutputPort(f"{name}.X_WG_desired"), ik.GetInputPort("X_AE_desired"))
-    builder.Connect(d.GetOutputPort(f"{name}.state_estimated"), ik.GetInputPort("robot_state"))
-    builder.Connect(source.GetOutputPort(f"{name}.use_joint_command"),
-                    ik.GetInputPort("use_robot_state"))
-    select = _add(builder, f"{name}.command_selector",
-                  JointCommandSelector(arm.plant.num_positions()))
-    builder.Connect(ik.GetOutputPort("joint_positions"), select.GetInputPort("diff_ik"))
     builder.Connect(source.GetOutputPort(f"{name}.joint_command"),
-                    select.GetInputPort("joint_command"))
-    builder.Connect(source.GetOutputPort(f"{name}.use_joint_command"),
-                    select.GetInputPort("use_joint_command"))
-    builder.Connect(select.GetOutputPort("position"), d.GetInputPort(f"{name}.position"))
+                    d.GetInputPort(f"{name}.position"))
     builder.Connect(source.GetOutputPort(f"{name}.gripper_width"),
                     d.GetInputPort(f"{name}.gripper_width"))
     builder.Connect(d.GetOutputPort(f"{name}.gripper_state"),
                     source.GetInputPort(f"{name}.gripper_state"))
     builder.Connect(d.GetOutputPort(f"{name}.state_estimated"),
                     source.GetInputPort(f"{name}.state"))
-    return ik

@@ -86,7 +86,6 @@ def build_simulation(scenario: Scenario, meshcat=None):
     for port in ("contact_results", "query_object", "body_poses"):
         builder.Connect(station.diagram.GetOutputPort(port), contacts.GetInputPort(port))
     simulator = Simulator(builder.Build())
-    rearrangement.initialize(simulator.get_mutable_context())
     return station, rearrangement, contacts, simulator
 
 

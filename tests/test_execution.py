@@ -12,7 +12,7 @@ from rearrange_drake.execution.parking import park_target
 from rearrange_drake.execution.state import (ARRIVAL_TOLERANCE, EMPTY_GRASP, MAX_SETTLE,
                                              MAX_WAIT, ArmReading, Busy, Phase, Readings,
                                              due_checkpoint, still_busy, still_coming)
-from rearrange_drake.motion.schedule import schedule_move
+from rearrange_drake.motion.schedule import TRACK_PATH_TOLERANCE, schedule_move
 from rearrange_drake.robots import GRIPPER
 from rearrange_drake.scene import Move, Plan
 
@@ -34,7 +34,7 @@ def readings(arm, q=None, moving=False, width=GRIPPER.stroke, plan=Plan((), 0)) 
 def test_the_loop_parks_the_arms_then_captures_once_they_are_still(executor, ur3):
     ex, commands = executor.step(executor.initial(), readings(ur3), 0.0)
     assert ex.phase is Phase.PARK and ex.parked == ("ur3",) and ex.capture == 0
-    assert list(commands) == ["ur3"] and commands["ur3"].in_joint_space(0.0)
+    assert list(commands) == ["ur3"] and commands["ur3"].in_transit(0.0)
     assert ex.command("ur3") is commands["ur3"]
     assert executor.step(ex, readings(ur3), ex.t_end - 0.01) == (ex, {})  # on its way
     held, _ = executor.step(ex, readings(ur3, moving=True), ex.t_end + 0.5)
@@ -73,11 +73,17 @@ def test_a_plans_move_starts_with_a_transit_then_its_schedule(executor, ur3):
     assert record.label == "knife" and record.arm == "ur3" and record.grasped is None
     (busy,) = ex.busy
     command = commands["ur3"]
-    assert command.in_joint_space(t) and not command.in_joint_space(command.joint_end)
+    assert command.in_transit(t) and not command.in_transit(command.joint_end)
     assert t < command.joint_end < busy.t_lift < busy.t_end == record.t_end
-    # Where the transit ends, the Cartesian schedule starts above the pick.
-    above = ur3.grasp_pose(command.joints(command.joint_end, ur3.home)).translation()
-    np.testing.assert_allclose(above, command.pose_at(command.joint_end).translation(), atol=2e-3)
+    # Where the transit ends, the move's joints take over without a jump, above the pick ...
+    end = command.joint_end
+    np.testing.assert_allclose(command.joint.value(end)[:, 0], command.joints(end), atol=1e-9)
+    above = ur3.grasp_pose(command.joints(end)).translation()
+    np.testing.assert_allclose(above, command.pose_at(end).translation(), atol=2e-3)
+    # ... and follow the Cartesian schedule to its end (differential IK rolled out along it).
+    for u in np.linspace(end, busy.t_end, 40):
+        lag = ur3.grasp_pose(command.joints(u)).translation() - command.pose_at(u).translation()
+        assert np.linalg.norm(lag) < TRACK_PATH_TOLERANCE, u
 
 
 def test_jaws_closed_on_nothing_after_the_lift_are_a_failed_grasp_and_a_retry(executor, ur3):
@@ -127,6 +133,9 @@ def test_a_move_is_held_at_a_checkpoint_while_its_arm_is_still_coming(executor, 
     held, commands = executor.step(ex, readings(ur3, q=far, moving=True), close + 0.01)
     assert held.records[0].waited == pytest.approx(0.01)
     assert held.busy[0].schedule.width_times[1] == pytest.approx(close + 0.01)
+    # The arm is commanded the checkpoint's joints again, the rest of its joints 0.01 s later.
+    np.testing.assert_allclose(commands["ur3"].joints(close + 0.01), s.joints.value(close)[:, 0],
+                               atol=1e-12)
     assert held.busy[0].t_lift == pytest.approx(ex.busy[0].t_lift + 0.01)
     assert "ur3" in commands
     # Stopped short (not moving): not waited for.
@@ -143,6 +152,8 @@ def test_a_move_waits_at_its_checkpoints_only_for_an_arm_still_coming(ur3):
     # Held back by dt at the closing checkpoint, the jaws close dt later and the move ends later.
     later = s.shifted(0.02)
     assert later.width_times[1] == pytest.approx(close + 0.02) and later.end > end
+    # The joints the arm follows are held back with it: the checkpoint's posture again.
+    np.testing.assert_allclose(later.joints.value(close + 0.02), s.joints.value(close), atol=1e-12)
     target = np.array([0.1, -0.2, 0.8])
     lagging, moving, still = target + [0, 0, 2 * ARRIVAL_TOLERANCE], np.full(6, 0.3), np.zeros(6)
     assert still_coming(lagging, target, moving)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.multibody.inverse_kinematics import DifferentialInverseKinematicsIntegrator
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
@@ -17,8 +18,9 @@ from rearrange_drake.execution.state import transit
 from rearrange_drake.geometry import obb_corners, obbs_overlap
 from rearrange_drake.models import TABLE_HEIGHT, load_catalogue
 from rearrange_drake.motion import jaws
-from rearrange_drake.motion.arm_model import (PRISMATIC_MARGIN, ik_branches, solve_ik,
-                                              solve_top_down, top_down_rotation)
+from rearrange_drake.motion.arm_model import (DIFF_IK_PERIOD, PRISMATIC_MARGIN, diff_ik_parameters,
+                                              ik_branches, solve_ik, solve_top_down,
+                                              top_down_rotation)
 from rearrange_drake.motion.jaws import (APPROACH, ARM_TABLE_CLEARANCE, CARRY, FINGER_CLEARANCE,
                                          JAW_MARGIN, RELEASE_MARGIN, finger_footprints,
                                          jaw_opening, move_geometry, move_jaw_plans, plan_move)
@@ -27,7 +29,6 @@ from rearrange_drake.motion.schedule import _schedule, schedule_move, tracks
 from rearrange_drake.motion.transit import (TRANSIT_CLEARANCE, TRANSIT_HEIGHT, TRANSIT_SINK,
                                             crossing_sink, held_up, transit_waypoints)
 from rearrange_drake.scene import Move
-from rearrange_drake.systems.diff_ik import make_diff_ik
 
 KNIFE_MOVE = Move(0, "knife", "ur3", (0.06, -0.12, 2.0), (0.0, -0.2, math.pi / 2), False)
 
@@ -72,6 +73,10 @@ def test_shifted_schedule_keeps_its_shape(ur3):
     np.testing.assert_allclose(later.times, np.array(s.times) + 3.5)
     np.testing.assert_allclose(later.width_times, np.array(s.width_times) + 3.5)
     assert later.t_lift == pytest.approx(s.t_lift + 3.5) and later.poses == s.poses
+    # Its joints (differential IK rolled out along it) too, the original left where it was.
+    assert s.joints.start_time() == s.times[0] and s.joints.end_time() == pytest.approx(s.end)
+    for t in np.linspace(s.times[0], s.end, 9):
+        np.testing.assert_allclose(later.joints.value(t + 3.5), s.joints.value(t), atol=1e-12)
 
 
 def test_a_transit_stays_high_where_the_arm_changes_its_branch(tiago):
@@ -481,8 +486,23 @@ def test_tiagos_differential_ik_follows_a_move_near_its_joint_limits(tiago):
 
 
 def _integrator_lag(arm, s):
-    """Drake's differential IK integrator (as execution builds it), kinematically, along a
-    schedule from its q_above: the worst position (m) and angle (rad) it falls behind."""
+    """Drake's differential IK integrator (with the parameters execution's rollout uses),
+    kinematically, along a schedule from its q_above: the worst position (m) and angle (rad)
+    it falls behind."""
+    poses = s.pose_trajectory()
+    worst, worst_angle = 0.0, 0.0
+    for t, q in _integrator_joints(arm, s, np.arange(0.1, s.end, 0.1)):
+        X, X_desired = arm.grasp_pose(q), poses.GetPose(t)
+        worst = max(worst, float(np.linalg.norm(X.translation() - X_desired.translation())))
+        worst_angle = max(worst_angle, (X.rotation().inverse() @ X_desired.rotation())
+                          .ToAngleAxis().angle())
+    return worst, worst_angle
+
+
+def _integrator_joints(arm, s, times):
+    """(t, joints) of Drake's DifferentialInverseKinematicsIntegrator run kinematically along
+    the schedule's poses from its q_above, at each of the increasing times (its updates up to
+    and including t applied)."""
     poses = s.pose_trajectory()
 
     class Command(LeafSystem):
@@ -493,21 +513,33 @@ def _integrator_lag(arm, s):
                 lambda c, o: o.set_value(poses.GetPose(min(c.get_time(), s.end))))
 
     builder = DiagramBuilder()
-    ik = builder.AddSystem(make_diff_ik(arm))
+    ik = builder.AddSystem(DifferentialInverseKinematicsIntegrator(
+        arm.plant, arm.plant.world_frame(), arm.grasp_frame, DIFF_IK_PERIOD,
+        diff_ik_parameters(arm)))
     command = builder.AddSystem(Command())
     builder.Connect(command.get_output_port(), ik.GetInputPort("X_AE_desired"))
     simulator = Simulator(builder.Build())
     ik_context = ik.GetMyMutableContextFromRoot(simulator.get_mutable_context())
     ik.SetPositions(ik_context, s.q_above)
-    worst, worst_angle = 0.0, 0.0
-    for t in np.arange(0.1, s.end, 0.1):
-        simulator.AdvanceTo(t)
-        X = arm.grasp_pose(ik.GetOutputPort("joint_positions").Eval(ik_context))
-        X_desired = poses.GetPose(t)
-        worst = max(worst, float(np.linalg.norm(X.translation() - X_desired.translation())))
-        worst_angle = max(worst_angle, (X.rotation().inverse() @ X_desired.rotation())
-                          .ToAngleAxis().angle())
-    return worst, worst_angle
+    for t in times:
+        simulator.AdvanceTo(t + 1e-6)
+        yield t, ik.GetOutputPort("joint_positions").Eval(ik_context).copy()
+
+
+def test_a_moves_joint_command_is_drakes_differential_ik_rolled_out(ur3, tiago):
+    """What the arm is commanded during a move (MoveSchedule.joints, motion.schedule.follow)
+    is what Drake's differential IK integrator does along the move's poses, step by step:
+    the rollout replaces the integrator in the diagram, so it must not drift from it."""
+    banana = Move(0, "banana", "tiago", (0.2, 0.04, 0.349), (0.11, 0.095, 4.707), False)
+    for arm, move in ((ur3, KNIFE_MOVE), (tiago, banana)):
+        s = schedule_move(move, arm, 0.0, arm.home)
+        assert s.tracked
+        np.testing.assert_array_equal(s.joints.value(0.0)[:, 0], s.q_above)
+        for t, q in _integrator_joints(arm, s, np.arange(DIFF_IK_PERIOD, s.end, DIFF_IK_PERIOD)):
+            here = s.joints.value(t)[:, 0]
+            assert np.abs(here - q).max() < 5e-3, (arm.name, t)
+            gap = arm.grasp_pose(here).translation() - arm.grasp_pose(q).translation()
+            assert np.linalg.norm(gap) < 5e-4, (arm.name, t)
 
 
 def test_a_move_differential_ik_cannot_follow_is_slowed_or_replaced_until_it_can(tiago,

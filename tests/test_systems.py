@@ -13,13 +13,13 @@ from pydrake.systems.primitives import VectorLogSink
 
 from conftest import ROOT, observed, scene
 from rearrange_drake.motion.reach import Reach
+from rearrange_drake.motion.schedule import TRACK_PATH_TOLERANCE
 from rearrange_drake.rearrangement import add_rearrangement
 from rearrange_drake.robots import GRIPPER
 from rearrange_drake.run import build_simulation
 from rearrange_drake.scenario import load_scenario
 from rearrange_drake.scene import GoalSlot, Plan
 from rearrange_drake.station import make_station
-from rearrange_drake.systems.command_selector import JointCommandSelector
 from rearrange_drake.systems.imagination import no_goal
 from rearrange_drake.systems.lfd_source import LfdTrajectorySource
 from rearrange_drake.systems.planner import PlannerSystem
@@ -44,10 +44,11 @@ def test_lfd_source_holds_home_then_parks_and_asks_for_a_capture(ur3):
     simulator = Simulator(source, context)
     simulator.AdvanceTo(0.001)  # the update at t = 0 parks the arm
     assert source.execution(context).parked == ("ur3",)
-    assert source.GetOutputPort("ur3.use_joint_command").Eval(context)
-    # In joint space, differential IK is given the arm's own pose (asked for no motion).
+    assert source.execution(context).command("ur3").in_transit(0.001)
+    # In a transit the commanded grasp-frame pose is the joint command's own.
+    q = source.GetOutputPort("ur3.joint_command").Eval(context)
     desired = source.GetOutputPort("ur3.X_WG_desired").Eval(context)
-    assert desired.IsNearlyEqualTo(ur3.grasp_pose(ur3.home), 1e-9)
+    assert desired.IsNearlyEqualTo(ur3.grasp_pose(q), 1e-9)
     simulator.AdvanceTo(source.execution(context).t_end + 0.05)  # parked and still
     assert source.GetOutputPort("capture_request").Eval(context)[0] == 1
 
@@ -84,17 +85,6 @@ def test_polls_that_find_nothing_new_change_no_state(ur3):
     assert planner.GetOutputPort("plan").Eval(context).plan_id == 3
     simulator.AdvanceTo(0.3)  # planned already: the goal is not new
     assert simulator.get_num_unrestricted_updates() == 1
-
-
-def test_joint_command_selector_picks_its_source():
-    selector = JointCommandSelector(2)
-    context = selector.CreateDefaultContext()
-    selector.GetInputPort("diff_ik").FixValue(context, [1.0, 2.0])
-    selector.GetInputPort("joint_command").FixValue(context, [3.0, 4.0])
-    selector.GetInputPort("use_joint_command").FixValue(context, AbstractValue.Make(False))
-    np.testing.assert_array_equal(selector.GetOutputPort("position").Eval(context), [1, 2])
-    selector.GetInputPort("use_joint_command").FixValue(context, AbstractValue.Make(True))
-    np.testing.assert_array_equal(selector.GetOutputPort("position").Eval(context), [3, 4])
 
 
 def test_the_camera_scene_renders_what_the_plant_holds():
@@ -140,7 +130,6 @@ def test_embedding_in_a_users_diagram():
     builder.Connect(rearrangement.source.GetOutputPort("capture_request"),
                     logger.get_input_port())
     simulator = Simulator(builder.Build())
-    rearrangement.initialize(simulator.get_mutable_context())
     simulator.AdvanceTo(4.0)
     context = simulator.get_context()
     log = logger.FindLog(context)
@@ -151,22 +140,31 @@ def test_embedding_in_a_users_diagram():
 
 
 @pytest.mark.slow
-def test_differential_ik_is_asked_for_no_motion_during_joint_transits():
-    """While a joint-space transit drives the arm, differential IK (its output unused) is set
-    to where the arm is, in the whole diagram: a target ahead of it makes Drake warn "stuck"."""
+def test_during_a_move_the_arm_is_commanded_its_differential_ik_rollout():
+    """In the whole diagram, once a move's transit has ended, the station's position command
+    is the move's joints (differential IK rolled out along its poses by the planner), and
+    their grasp-frame pose keeps within TRACK_PATH_TOLERANCE of the move's Cartesian
+    schedule, the source's X_WG_desired."""
     station, rearrangement, _, simulator = build_simulation(
-        load_scenario(ROOT / "scenarios" / "fruit_desk_tiago.yaml"))
+        load_scenario(ROOT / "scenarios" / "cutlery_ur3.yaml"))
     context = simulator.get_mutable_context()
-    source_context = rearrangement.source.GetMyContextFromRoot(context)
-    plant_context = station.plant.GetMyContextFromRoot(context)
-    arm = rearrangement.arms["tiago"]
-    transit = 0
-    for t in np.arange(0.05, 1.5, 0.05):  # the first park is a joint transit
+    source = rearrangement.source
+    source_context = source.GetMyContextFromRoot(context)
+    station_context = station.diagram.GetMyContextFromRoot(context)
+    arm = rearrangement.arms["ur3"]
+    in_move = 0
+    for t in np.arange(0.1, 12.0, 0.1):
         simulator.AdvanceTo(t)
-        if not rearrangement.source.GetOutputPort("tiago.use_joint_command").Eval(source_context):
+        ex = source.execution(source_context)
+        command = ex.command("ur3")
+        if command.in_transit(t) or not ex.busy or ex.busy[0].schedule is None:
             continue
-        transit += 1
-        q = station.plant.GetPositions(plant_context, station.arms["tiago"].model)
-        desired = rearrangement.source.GetOutputPort("tiago.X_WG_desired").Eval(source_context)
-        assert desired.IsNearlyEqualTo(arm.grasp_pose(q), 1e-9)
-    assert transit >= 10
+        in_move += 1
+        q = station.diagram.GetInputPort("ur3.position").Eval(station_context)
+        np.testing.assert_array_equal(q, ex.busy[0].schedule.joints.value(t)[:, 0])
+        desired = source.GetOutputPort("ur3.X_WG_desired").Eval(source_context)
+        assert np.linalg.norm(arm.grasp_pose(q).translation() - desired.translation()) \
+            < TRACK_PATH_TOLERANCE
+        if in_move >= 20:
+            break
+    assert in_move >= 20

@@ -60,8 +60,8 @@ class Executor:
         ex = Execution()
         for name, arm in self.arms.items():
             hold = PiecewisePolynomial.ZeroOrderHold([0.0, 1.0], np.column_stack([arm.home] * 2))
-            ex = ex.with_command(name, ArmCommand(hold, 0.0, hold_pose(arm.grasp_pose(arm.home),
-                                                                       0.0),
+            ex = ex.with_command(name, ArmCommand(hold, math.inf,
+                                                  hold_pose(arm.grasp_pose(arm.home), 0.0),
                                                   constant_width(0.0)))
         return ex
 
@@ -170,7 +170,7 @@ class Executor:
             s = s.shifted(t - at)  # the checkpoint's pose is commanded again, from now on
             command = ex.command(b.arm)
             ex = ex.with_command(b.arm, dc.replace(command, pose=s.pose_trajectory(),
-                                                   width=s.width_trajectory()))
+                                                   width=s.width_trajectory(), follow=s.joints))
             records = list(ex.records)
             records[b.record] = dc.replace(record, t_end=s.end,
                                            waited=record.waited + (t - at))
@@ -249,7 +249,7 @@ class Executor:
                                    t, model)
         schedule = schedule.shifted(joint_end)  # the Cartesian part starts after the transit
         command = ArmCommand(joint, joint_end, schedule.pose_trajectory(),
-                             schedule.width_trajectory())
+                             schedule.width_trajectory(), schedule.joints)
         record = MoveRecord(ex.round, move.object_index, move.label, move.arm, move.buffer,
                             t, schedule.end, None, tuple(map(tuple, schedule.path_xy)),
                             tuple(move.pick), tuple(move.place), tracked=schedule.tracked,

@@ -58,21 +58,24 @@ class MoveRecord:
 
 @dc.dataclass(frozen=True)
 class ArmCommand:
-    """What one arm is told to do from now on: a joint-space transit until joint_end (inf:
-    held in joint space), then the Cartesian pose schedule; and the jaw width throughout."""
-    joint: PiecewisePolynomial | None  # a joint-space transit, or None
-    joint_end: float  # the transit ends here; the Cartesian schedule takes over (inf: held)
-    pose: PiecewisePose
+    """What one arm is told to do from now on, in joint space: a transit until joint_end,
+    then the move's joints (differential IK rolled out along its Cartesian pose schedule:
+    motion.schedule.follow), or without a move the transit's end held; and the jaw width
+    throughout."""
+    joint: PiecewisePolynomial  # the joint-space transit
+    joint_end: float  # it ends here; the move's joints take over (inf: no move, held)
+    pose: PiecewisePose  # the move's grasp-frame poses (a park: its pose, held)
     width: PiecewisePolynomial
+    follow: PiecewisePolynomial | None = None  # the move's joints, from joint_end
 
-    def in_joint_space(self, t: float) -> bool:
-        return self.joint is not None and t < self.joint_end
+    def in_transit(self, t: float) -> bool:
+        """Whether the transit (or the hold at its end) commands the arm at t."""
+        return self.follow is None or t < self.joint_end
 
-    def joints(self, t: float, home) -> np.ndarray:
-        """The joint command at t (home when the command has no transit)."""
-        if self.joint is None:
-            return np.asarray(home, float)
-        return self.joint.value(clamp(t, self.joint))[:, 0]
+    def joints(self, t: float) -> np.ndarray:
+        """The joint command at t."""
+        trajectory = self.joint if self.in_transit(t) else self.follow
+        return trajectory.value(clamp(t, trajectory))[:, 0]
 
     def pose_at(self, t: float) -> RigidTransform:
         return RigidTransform(self.pose.GetPose(clamp(t, self.pose)).GetAsMatrix4())

@@ -256,9 +256,13 @@ VELOCITY_SHARE = 0.8  # of each joint's rated velocity that differential IK may 
 
 
 def diff_ik_parameters(arm: ArmModel) -> DifferentialInverseKinematicsParameters:
-    """Drake's differential IK parameters for the arm, as execution runs it: DIFF_IK_PERIOD,
-    its working joint limits, VELOCITY_SHARE of its rated joint speeds, no joint centering
-    (see systems.diff_ik). The planner rolls out the same (motion.schedule.tracks)."""
+    """Drake's differential IK parameters for the arm, as each move's rollout runs it
+    (motion.schedule.follow: the joints the arm is then commanded): DIFF_IK_PERIOD, its
+    working joint limits, VELOCITY_SHARE of its rated joint speeds, and no joint centering:
+    TIAGo's top-down postures lie against the limits of its shoulder and wrist, and a pull
+    towards a fixed posture drives joints into them until it sticks; with none it keeps to
+    the branch the move was planned on (test_motion:
+    test_tiagos_differential_ik_follows_a_move_near_its_joint_limits)."""
     params = DifferentialInverseKinematicsParameters(arm.plant.num_positions(),
                                                      arm.plant.num_velocities())
     params.set_time_step(DIFF_IK_PERIOD)

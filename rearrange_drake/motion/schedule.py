@@ -2,6 +2,7 @@
 along the LfD path, place, release, retreat; and the rollout that checks differential IK
 follows it as execution runs it."""
 
+import copy
 import dataclasses as dc
 import itertools
 import math
@@ -49,6 +50,7 @@ class MoveSchedule:
     t_lift: float  # when the object should be off the table (grasp check)
     q_above: np.ndarray  # joints at the first pose, on the branch the move was checked on
     tracked: bool = True  # differential IK, rolled out, follows it (motion.tracks)
+    joints: PiecewisePolynomial | None = None  # that rollout: the arm's joint command
 
     @property
     def end(self) -> float:
@@ -59,8 +61,13 @@ class MoveSchedule:
 
     def shifted(self, dt: float) -> "MoveSchedule":
         """The same schedule, dt seconds later."""
+        joints = None
+        if self.joints is not None:
+            joints = copy.copy(self.joints)
+            joints.shiftRight(dt)
         return dc.replace(self, times=[t + dt for t in self.times],
-                          width_times=[t + dt for t in self.width_times], t_lift=self.t_lift + dt)
+                          width_times=[t + dt for t in self.width_times], t_lift=self.t_lift + dt,
+                          joints=joints)
 
     def width_trajectory(self) -> PiecewisePolynomial:
         """The jaw command: widths[0] from width_times[0], then from each later width time a
@@ -171,10 +178,10 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
             # twins: at most one a joint each) rollouts in all
             for jaws in group:
                 schedule = _schedule(move, g, jaws, t0, pace, arm)
-                if tracks(arm, schedule):
-                    return schedule
-    return dc.replace(_schedule(move, g, plans[0], t0, PACES[-1], arm), tracked=False) \
-        if plans else None
+                joints = follow(arm, schedule)
+                if joints is not None:
+                    return dc.replace(schedule, joints=joints)
+    return _untracked(arm, _schedule(move, g, plans[0], t0, PACES[-1], arm)) if plans else None
 
 
 PUSH_PACE = 4.0  # a push's slide takes this many times a free motion's time: the object
@@ -205,10 +212,11 @@ def schedule_push(move, arm, t0: float, q_seed) -> MoveSchedule | None:
     for pace in PACES:  # bounded: len(PACES) x MAX_ROLLOUTS rollouts
         for jaws in plans:
             schedule = _push_schedule(jaws, start, end, z, t0, pace, path)
-            if tracks(arm, schedule):
-                return schedule
-    return dc.replace(_push_schedule(plans[0], start, end, z, t0, PACES[-1], path),
-                      tracked=False) if plans else None
+            joints = follow(arm, schedule)
+            if joints is not None:
+                return dc.replace(schedule, joints=joints)
+    return _untracked(arm, _push_schedule(plans[0], start, end, z, t0, PACES[-1], path)) \
+        if plans else None
 
 
 def _push_schedule(jaws: JawPlan, start, end, z: float, t0: float, pace: float,
@@ -270,10 +278,23 @@ def transit_clearances(arm, q_from, q_to, cap: float = math.inf) -> list[float]:
             for u in np.linspace(0.0, 1.0, TRANSIT_SAMPLES)]
 
 
+def _untracked(arm, schedule: MoveSchedule) -> MoveSchedule:
+    """A schedule no rollout followed, marked so, with its whole rollout as the joint command
+    all the same (the arm does what differential IK would)."""
+    return dc.replace(schedule, tracked=False, joints=follow(arm, schedule, check=False))
+
+
 def tracks(arm, schedule: MoveSchedule) -> bool:
-    """Whether Drake's differential IK, run as execution runs it (diff_ik_parameters, every
-    DIFF_IK_PERIOD along the schedule's poses from its q_above: the integrator's own state is
-    open loop), stays within TRACK_TOLERANCE and TRACK_ANGLE_TOLERANCE of the schedule at its
+    """Whether differential IK, rolled out along the schedule, follows it (`follow`)."""
+    return follow(arm, schedule) is not None
+
+
+def follow(arm, schedule: MoveSchedule, check: bool = True) -> PiecewisePolynomial | None:
+    """The joints Drake's differential IK steps through along the schedule's poses
+    (diff_ik_parameters, every DIFF_IK_PERIOD from its q_above, open loop, the poses' own
+    checkpoints stepped onto exactly), linear in time between its steps: the arm's joint
+    command during the move (execution.state.ArmCommand). With check, None unless the
+    rollout stays within TRACK_TOLERANCE and TRACK_ANGLE_TOLERANCE of the schedule at its
     checkpoints (the jaws closing and opening, the end), and within TRACK_PATH_TOLERANCE of
     it everywhere in between (looked at every LAG_CHECK_STEPS steps: what the planner checked
     for clearance is the commanded path), its links never within SELF_CLEARANCE of its gripper
@@ -284,20 +305,26 @@ def tracks(arm, schedule: MoveSchedule) -> bool:
     poses = schedule.pose_trajectory()
     checks = sorted({*schedule.width_times[1:], schedule.end})
     q, t, steps = np.asarray(schedule.q_above, float), schedule.times[0], 0
-    for check in checks:
-        while t < check:
-            t = min(check, t + DIFF_IK_PERIOD)
+    times, knots = [t], [q]
+    for check_time in checks:
+        while t < check_time:
+            t = min(check_time, t + DIFF_IK_PERIOD)
             q_next = arm.diff_ik_step(q, poses.GetPose(t), params)
-            q = q if q_next is None else q_next  # stuck: the integrator holds its joints
+            q = q if q_next is None else q_next  # stuck: differential IK holds its joints
+            times.append(t)
+            knots.append(q)
             steps += 1
-            if steps % LAG_CHECK_STEPS == 0 and (
+            if check and steps % LAG_CHECK_STEPS == 0 and (
                     _lag(arm, q, poses.GetPose(t))[0] > TRACK_PATH_TOLERANCE
                     or arm.gripper_clearance(q, SELF_CLEARANCE) < SELF_CLEARANCE):
-                return False
-        position, angle = _lag(arm, q, poses.GetPose(check))
-        if position > TRACK_TOLERANCE or angle > TRACK_ANGLE_TOLERANCE:
-            return False
-    return True
+                return None
+        position, angle = _lag(arm, q, poses.GetPose(check_time))
+        if check and (position > TRACK_TOLERANCE or angle > TRACK_ANGLE_TOLERANCE):
+            return None
+    if len(times) == 1:  # a schedule of no duration: held where it starts
+        times.append(t + DIFF_IK_PERIOD)
+        knots.append(q)
+    return PiecewisePolynomial.FirstOrderHold(times, np.column_stack(knots))
 
 
 def _lag(arm, q, X_desired: RigidTransform) -> tuple[float, float]:

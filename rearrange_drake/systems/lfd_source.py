@@ -1,14 +1,15 @@
 """LfdTrajectorySource: executes plans as arm and jaw schedules, and closes the loop.
 
 Inputs: plan (Plan); per arm <arm>.gripper_state ([width, rate]) and <arm>.state ([q, v]).
-Outputs per arm: <arm>.X_WG_desired (grasp-frame pose for DifferentialInverseKinematicsIntegrator),
-<arm>.joint_command and <arm>.use_joint_command (free-space transits, in joint space),
+Outputs per arm: <arm>.joint_command (the station's position command: joint-space transits,
+then each move's joints, differential IK rolled out along its poses by the planner:
+motion.schedule.follow), <arm>.X_WG_desired (the grasp-frame pose commanded: the move's
+Cartesian schedule, else the joint command's own pose; for plots or a user's own controller),
 <arm>.gripper_width; and capture_request (a counter for PerceptionSystem), done.
 
 Its behaviour is execution.executor.Executor.step: every period the system reads its ports
 into execution.state.Readings, steps the executor and keeps the Execution in its abstract
-state. Every output reads only that state and time (the arm's pose also its state input), so
-there is no direct feedthrough and the loop through capture_request is not algebraic.
+state. Every output reads only that state and time, so there is no direct feedthrough and the loop through capture_request is not algebraic.
 """
 
 from pydrake.common.value import AbstractValue
@@ -41,16 +42,11 @@ class LfdTrajectorySource(LeafSystem):
         for name, arm in arms.items():
             self.DeclareAbstractOutputPort(
                 f"{name}.X_WG_desired", lambda: AbstractValue.Make(RigidTransform()),
-                lambda c, o, a=name: o.set_value(self._pose(c, a)),
-                prerequisites_of_calc=ticket | {self._arm_state[name].ticket()})
+                lambda c, o, a=name: o.set_value(self._pose(c, a)), prerequisites_of_calc=ticket)
             self.DeclareVectorOutputPort(
                 f"{name}.joint_command", arm.plant.num_positions(),
-                lambda c, o, a=name: o.SetFromVector(self._command(c, a).joints(
-                    c.get_time(), self._arms[a].home)), prerequisites_of_calc=ticket)
-            self.DeclareAbstractOutputPort(
-                f"{name}.use_joint_command", lambda: AbstractValue.Make(False),
-                lambda c, o, a=name: o.set_value(self._command(c, a).in_joint_space(
-                    c.get_time())), prerequisites_of_calc=ticket)
+                lambda c, o, a=name: o.SetFromVector(self._command(c, a).joints(c.get_time())),
+                prerequisites_of_calc=ticket)
             self.DeclareVectorOutputPort(
                 f"{name}.gripper_width", 1, lambda c, o, a=name: o.SetFromVector(
                     [self._command(c, a).width_at(c.get_time())]), prerequisites_of_calc=ticket)
@@ -91,8 +87,6 @@ class LfdTrajectorySource(LeafSystem):
 
     def _pose(self, context, arm) -> RigidTransform:
         command, t = self._command(context, arm), context.get_time()
-        if command.in_joint_space(t):  # differential IK follows the robot meanwhile, asked
-            # for no motion (test_systems: test_differential_ik_is_asked_for_no_motion_...)
-            nq = self._arms[arm].plant.num_positions()
-            return self._arms[arm].grasp_pose(self._arm_state[arm].Eval(context)[:nq])
+        if command.in_transit(t):
+            return self._arms[arm].grasp_pose(command.joints(t))
         return command.pose_at(t)
