@@ -240,3 +240,20 @@ def test_a_second_dataset_is_used_when_the_first_path_leaves_the_workspace():
     assert used == 1 and np.abs(result.path).max() <= 1.2
     _, used = generate_path_from([tight, wide], frames, config)
     assert used == 0
+
+
+def test_table_paths_choose_each_datasets_capacities_once(monkeypatch):
+    """lfd_path keeps each shipped dataset's ranking of capacities (table_paths.
+    dataset_ranking): the same paths, to the bit, as choosing them afresh for every move,
+    and each dataset's cross-validation run once."""
+    from rearrange_drake.lfd import table_paths
+    moves = [((-0.2, -0.1), (0.15, 0.05)), ((0.1, 0.2), (-0.2, -0.15)),
+             ((-0.25, 0.1), (0.05, 0.12)), ((0.2, -0.2), (-0.1, 0.15))]
+    table_paths.dataset_ranking.cache_clear()
+    kept = [table_paths.lfd_path(a, b) for a, b in moves]
+    info = table_paths.dataset_ranking.cache_info()
+    used = {table_paths.choose_dataset(np.array(a), np.array(b)) for a, b in moves}
+    assert info.misses == len(used) < len(moves) and info.hits == len(moves) - len(used)
+    monkeypatch.setattr(table_paths, "dataset_ranking", table_paths.dataset_ranking.__wrapped__)
+    for (a, b), path in zip(moves, kept):
+        np.testing.assert_array_equal(table_paths.lfd_path(a, b), path)

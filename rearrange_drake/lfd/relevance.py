@@ -433,6 +433,14 @@ def capacities(demos, config: LfdConfig, select: bool = True,
     return (out, curves) if with_curves else out
 
 
+def ranking(demos, config: LfdConfig, select: bool = True, validation=()) -> tuple:
+    """The capacities generate_path mixes for these demonstrations and their weight curves
+    (capacities with_curves, as many fitted as member_count): the demonstrations' alone, the
+    same for every pair of new frames."""
+    return capacities(demos, config, select, validation, with_curves=True,
+                      fitted=member_count(demos, config))
+
+
 def member_count(demos, config: LfdConfig) -> int:
     """How many capacities share a path: at most max_members, and no more than fit
     member_points (thinned) points in all, at least one (EM is most of a path's cost: with
@@ -453,18 +461,19 @@ def resolve(config: LfdConfig, demos, select: bool = True) -> LfdConfig:
 # ---------------------------------------------------------------- paths
 
 def generate_path(demos, new_frames, times, config: LfdConfig | None = None,
-                  select: bool = True, validation=()) -> LfdResult:
+                  select: bool = True, validation=(), ranked=None) -> LfdResult:
     """Alg. 2: fit, select relevant demonstrations, refit, reproduce, for each capacity chosen
     from the demonstrations (and `validation` demonstrations, used only to score capacities);
     the result is their weighted mean, phase by phase (time_local). `select=False` is the
     classic TPGMM (all demonstrations). With a workspace, capacities whose path is not usable
     are left out
     while some path is, and when none of the member_count heaviest is usable the next ones
-    are tried in turn (test_an_unusable_capacity_gives_way_to_the_next)."""
+    are tried in turn (test_an_unusable_capacity_gives_way_to_the_next). ranked: what
+    `ranking` gives for these demonstrations, config, select and validation, if the caller
+    keeps it (it does not depend on the frames: table paths choose once per dataset)."""
     config = config or LfdConfig()
     count = member_count(demos, config)
-    ranked, curves = capacities(demos, config, select, validation, with_curves=True,
-                                fitted=count)
+    ranked, curves = ranked or ranking(demos, config, select, validation)
     members = [(_generate(demos, new_frames, times, c, select), c, w) for c, w in ranked[:count]]
     curve_of = {id(c): curves[i] for i, (c, _) in enumerate(ranked)}
     if config.workspace is not None:
@@ -556,16 +565,18 @@ def transfer(demo, new_frames) -> np.ndarray:
     return ((1 - s) * first.T + s * last.T)[:, 1:]
 
 
-def generate_path_from(datasets, new_frames, config: LfdConfig | None = None
-                       ) -> tuple[LfdResult, int]:
+def generate_path_from(datasets, new_frames, config: LfdConfig | None = None,
+                       ranked_of=None) -> tuple[LfdResult, int]:
     """generate_path on each dataset in turn until a path is usable (inside the workspace,
     ends at the frames; the first one's path when none is); the result and the index of the
-    dataset used. Each dataset is reproduced over its own time span, at its own sample count."""
+    dataset used. Each dataset is reproduced over its own time span, at its own sample count.
+    ranked_of(k): dataset k's `ranking` under config, where the caller keeps them."""
     config = config or LfdConfig()
     first = None
     for k, demos in enumerate(datasets):  # bounded by the datasets
         times = np.linspace(demos[0].t[0], demos[0].t[-1], len(demos[0].t))
-        result = generate_path(demos, new_frames, times, config)
+        result = generate_path(demos, new_frames, times, config,
+                               ranked=ranked_of(k) if ranked_of else None)
         if usable(result.path, new_frames, config):
             return result, k
         first = first or (result, k)
