@@ -6,7 +6,9 @@ import math
 
 import numpy as np
 import pytest
+from pydrake.math import RigidTransform, RotationMatrix
 
+from conftest import UR3_ROBOT, _arm_model
 from rearrange_drake.execution.executor import Executor
 from rearrange_drake.execution.parking import park_target
 from rearrange_drake.execution.state import (ARRIVAL_TOLERANCE, EMPTY_GRASP, MAX_SETTLE,
@@ -14,7 +16,7 @@ from rearrange_drake.execution.state import (ARRIVAL_TOLERANCE, EMPTY_GRASP, MAX
                                              due_checkpoint, still_busy, still_coming)
 from rearrange_drake.motion.schedule import TRACK_PATH_TOLERANCE, schedule_move
 from rearrange_drake.robots import GRIPPER
-from rearrange_drake.scene import Move, Plan
+from rearrange_drake.scene import CameraModel, Move, Plan
 
 KNIFE_MOVE = Move(0, "knife", "ur3", (0.06, -0.12, 2.0), (0.0, -0.2, math.pi / 2), False)
 
@@ -200,13 +202,41 @@ def test_a_higher_park_is_tried_only_when_none_is_reached(ur3, monkeypatch, reac
         return arm.home if height in reached_at else None
 
     monkeypatch.setattr(parking, "solve_top_down", solve_top_down)
-    candidates = parking.park_candidates(ur3, _CameraSeeingNothing())
+    candidates = parking.find_park_candidates(ur3, _CameraSeeingNothing())
     offsets = len(parking.PARK_BACK) * len(parking.PARK_SIDE)
     if 0.35 in reached_at:  # reached at the first height: the second is never asked
         assert asked == [0.35] * offsets
     else:
         assert asked == [0.35] * offsets + [0.45] * offsets
     assert len(candidates) == offsets
+
+
+def test_park_candidates_are_solved_once_per_arm_and_camera(ur3, monkeypatch):
+    """park_candidates keeps what find_park_candidates solved for an arm and a camera: the
+    same poses for an arm of the same kind, base and home built again (a batch worker's next
+    run), solved anew for another base or camera, the KEPT_PARKS latest setups kept."""
+    from rearrange_drake.execution import parking
+    X_WC = np.array(RigidTransform(RotationMatrix.MakeXRotation(math.pi), [0, 0, 1.75]).GetAsMatrix4())
+    camera = CameraModel(640, 480, 579.4, 579.4, 320.0, 240.0, X_WC)
+    solved = []
+    find = parking.find_park_candidates
+    monkeypatch.setattr(parking, "find_park_candidates",
+                        lambda arm, cam: solved.append(1) or find(arm, cam))
+    monkeypatch.setattr(parking, "_kept_parks", type(parking._kept_parks)())
+    first = parking.park_candidates(ur3, camera)
+    again = parking.park_candidates(_arm_model(UR3_ROBOT), camera)
+    assert len(solved) == 1 and len(first) == len(again) > 0
+    assert all(a.IsExactlyEqualTo(b) for a, b in zip(first, find(ur3, camera)))
+    assert all(a.IsExactlyEqualTo(b) for a, b in zip(first, again))
+    moved = _arm_model(dict(UR3_ROBOT, base_xyz=[0.05, -0.42, 0.75]))
+    parking.park_candidates(moved, camera)
+    parking.park_candidates(ur3, CameraModel(640, 480, 500.0, 500.0, 320.0, 240.0, X_WC))
+    assert len(solved) == 3
+    monkeypatch.setattr(parking, "KEPT_PARKS", 1)
+    parking.park_candidates(moved, CameraModel(640, 480, 500.0, 500.0, 320.0, 240.0, X_WC))
+    assert len(solved) == 4 and len(parking._kept_parks) == 1
+    parking.park_candidates(ur3, camera)  # no longer kept
+    assert len(solved) == 5
 
 
 def test_the_park_is_the_turn_of_each_joint_nearest_the_arm(ur3, monkeypatch):

@@ -1,6 +1,7 @@
 """Where the arms park so the camera sees the whole table: candidate gripper poses beside
 each arm's base, out of the camera's view, and how much of the table an arm hides."""
 
+import collections
 import math
 
 import numpy as np
@@ -41,10 +42,33 @@ def table_hider(camera):
     return lambda arm, q: visible_points(arm, q, camera, half)
 
 
+KEPT_PARKS = 16  # (arm, camera) setups whose park candidates a process keeps
+_kept_parks: collections.OrderedDict = collections.OrderedDict()
+
+
 def park_candidates(arm: ArmModel, camera) -> list[RigidTransform]:
     """Gripper poses beside the arm's base that the camera does not see and the arm can reach
     (IK-checked, bounded by the offsets tried), at the first of PARK_HEIGHTS that has any:
-    park_target picks among them at each park."""
+    park_target picks among them at each park. Kept per process for the KEPT_PARKS latest
+    setups (the arm's kind, base pose and home, the camera: all they depend on): a batch
+    worker builds the same station run after run, and the 20 IK solves cost 0.4 s
+    (test_execution: test_park_candidates_are_solved_once_per_arm_and_camera)."""
+    key = (arm.kind, _values(arm.X_WB.GetAsMatrix4()), _values(arm.home), camera.width,
+           camera.height, camera.fx, camera.fy, camera.cx, camera.cy, _values(camera.X_WC))
+    if key not in _kept_parks:
+        _kept_parks[key] = tuple(find_park_candidates(arm, camera))
+        while len(_kept_parks) > KEPT_PARKS:
+            _kept_parks.popitem(last=False)
+    _kept_parks.move_to_end(key)
+    return [RigidTransform(pose) for pose in _kept_parks[key]]
+
+
+def _values(array) -> tuple:
+    return tuple(float(x) for x in np.ravel(array))
+
+
+def find_park_candidates(arm: ArmModel, camera) -> list[RigidTransform]:
+    """park_candidates, solved afresh."""
     base = arm.X_WB.translation()
     outward = np.array([base[0], base[1]]) / max(np.linalg.norm(base[:2]), 1e-9)
     lateral = np.array([-outward[1], outward[0]])
