@@ -668,6 +668,13 @@ def test_a_move_keeps_the_arms_links_off_its_neighbours(ur3):
     chosen = schedule_move(dc.replace(move, neighbours=(cup,)), ur3, 0.0, ur3.home)
     (used,) = [p for p in with_cup if np.allclose(p.q_above, chosen.q_above)]
     assert used.link_clearance >= LINK_CLEARANCE
+    # The chain's clearance (each step's capped at the nearest so far) is the least of its
+    # steps' clearances, each measured alone, to the bit.
+    from rearrange_drake.motion.jaws import _follows, neighbour_clearance
+    poses = [ur3.grasp_pose(q) for q in np.linspace(ur3.home, used.q_above, 12)]
+    chain = _follows(ur3, poses, ur3.home)
+    assert neighbour_clearance(ur3, chain, [cup]) == min(
+        neighbour_clearance(ur3, [q], [cup]) for q in chain)
 
 
 def test_a_push_schedule_slides_the_object_along_its_length(ur3):

@@ -143,14 +143,14 @@ class ArmModel:
         # The nearest-looking cell first; then, at once per box and body, every cell that
         # could still be nearer than it (one that cannot is never read).
         i = int(np.argmin(lower))
-        best = distance(i // n, np.array([i % n]))
+        best = min(distance(i // n, np.array([i % n])), cap)  # nothing past the cap matters
         nearer = np.flatnonzero(lower < best)
         nearer = nearer[nearer != i]
         group = (nearer // n) * len(chosen.bodies) + chosen.owner[nearer % n]
         for g in np.unique(group):
             at = nearer[group == g]
             best = min(best, distance(int(at[0] // n), at % n))
-        return min(best, cap)
+        return best
 
     def _surface_cells(self) -> "SurfaceCells":
         if self.surface_cells is None:

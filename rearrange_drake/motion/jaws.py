@@ -315,7 +315,10 @@ def neighbour_clearance(arm, chain, neighbours) -> float:
         X_WF = RigidTransform(RotationMatrix.MakeZRotation(pose[2]), [pose[0], pose[1], 0.0])
         boxes.append((X_WF.inverse(), np.array([lo[0], lo[1], TABLE_HEIGHT]),
                       np.array([hi[0], hi[1], TABLE_HEIGHT + hi[2]])))
-    return min(arm.surface_distance(q, boxes, arm.table_bodies) for q in chain)
+    nearest = math.inf
+    for q in chain:  # each capped at the nearest so far: only a nearer one changes the min
+        nearest = arm.surface_distance(q, boxes, arm.table_bodies, cap=nearest)
+    return nearest
 
 
 def _travel(q_start, chain: list, parts: list) -> tuple:
