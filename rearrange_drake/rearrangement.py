@@ -20,7 +20,7 @@ from rearrange_drake.motion.reach import Reach
 from rearrange_drake.perception.fusion import FUSED_FRAMES
 from rearrange_drake.perception.observe import make_segmenter, scene_reader
 from rearrange_drake.planning.planner import palm_fits
-from rearrange_drake.rendering import LayoutRenderer
+from rearrange_drake.rendering import layout_renderer
 from rearrange_drake.robots import one_arm_reaches
 from rearrange_drake.station import Station, base_pose
 from rearrange_drake.systems.imagination import ImaginationSystem
@@ -88,7 +88,7 @@ def _imagination_system(scenario, segmenter, reach: Reach, timer) -> Imagination
     """Imagination with the scene's renderer and perception handed in; reach: the arms' rough
     bands (a quick filter), doable: IK along the whole move, fits: the palm's room."""
     imaginer = make_imaginer(scenario.imagination, scenario.camera,
-                             functools.partial(LayoutRenderer, camera=scenario.camera))
+                             functools.partial(layout_renderer, camera=scenario.camera))
     band = lambda a, b: one_arm_reaches(scenario.robots, a, b)
     doable = lambda label, pick, place: bool(reach.carriers(label, pick, place))
     return ImaginationSystem(imaginer, scene_reader(segmenter), scenario.imagination,

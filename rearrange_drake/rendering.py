@@ -10,6 +10,7 @@ perception reads an imagined scene exactly as it reads the real one:
     python -m rearrange_drake.rendering background    # rewrite the inpainting background
 """
 
+import collections
 import dataclasses as dc
 import json
 import sys
@@ -28,6 +29,7 @@ from rearrange_drake.scenario import CameraSpec, ObjectSpec, Scenario
 from rearrange_drake.station import make_station
 
 PARKED_Z = -2.0  # objects not in a layout wait here, under the table and beyond the far plane
+KEPT_RENDERERS = 2  # cameras whose layout renderer a process keeps (layout_renderer)
 
 
 class LayoutRenderer:
@@ -77,6 +79,30 @@ class LayoutRenderer:
         return (port("camera.color_image", slice(3)),
                 port("camera.depth_image", 0) if depth else None,
                 port("camera.label_image", 0) if labels else None)
+
+
+_kept_renderers: collections.OrderedDict = collections.OrderedDict()  # camera (as a tuple)
+# -> the LayoutRenderer kept for it, the latest used last
+
+
+def layout_renderer(counts: Counter, camera: CameraSpec | None = None) -> LayoutRenderer:
+    """A LayoutRenderer holding at least `counts` of every class, for the camera, kept per
+    process (the KEPT_RENDERERS latest cameras): building one costs 0.2 s, and a batch
+    worker's next table asks for one again. Instances a layout does not use wait out of
+    sight, so a renderer holding more draws a layout to the same pixels (test_imagination:
+    test_a_kept_renderer_draws_what_a_new_one_draws); one too small is replaced by one
+    holding the most of each class asked for so far."""
+    camera = (camera or CameraSpec()).noise_free()
+    key = dc.astuple(camera)
+    kept = _kept_renderers.get(key)
+    if kept is None or any(len(kept.instances.get(label, ())) < n for label, n in counts.items()):
+        held = Counter({label: len(names) for label, names in kept.instances.items()}) \
+            if kept else Counter()
+        kept = _kept_renderers[key] = LayoutRenderer(held | Counter(counts), camera)
+    _kept_renderers.move_to_end(key)
+    while len(_kept_renderers) > KEPT_RENDERERS:
+        _kept_renderers.popitem(last=False)
+    return kept
 
 
 def write_background(path) -> None:

@@ -20,8 +20,9 @@ from rearrange_drake.geometry import obbs_overlap
 from rearrange_drake.models import load_catalogue
 from rearrange_drake.perception.observe import observe, scene_reader
 from rearrange_drake.perception.segmenters import GeometricSegmenter
+from rearrange_drake import rendering
 from rearrange_drake.rendering import LayoutRenderer
-from rearrange_drake.scenario import ImaginationSpec
+from rearrange_drake.scenario import CameraSpec, ImaginationSpec
 from rearrange_drake.scene import CandidateRecord
 
 
@@ -150,6 +151,33 @@ def _render(labels_xy_yaw):
     slots = [Slot(l, xy, math.radians(y)) for l, xy, y in labels_xy_yaw]
     renderer = LayoutRenderer(Counter(s.label for s in slots))
     return renderer, slots, renderer.render(slots)
+
+
+def test_a_kept_renderer_draws_what_a_new_one_draws(monkeypatch):
+    """rendering.layout_renderer keeps one renderer a camera, grown to the most of each class
+    asked for: the same one while it holds enough, a larger one when it does not, and every
+    layout drawn by it to the same pixels as by a renderer built for that layout alone."""
+    monkeypatch.setattr(rendering, "_kept_renderers", type(rendering._kept_renderers)())
+    small = [Slot("fork", (-0.05, -0.18), 1.5), Slot("cup", (0.2, 0.1), 0.0)]
+    large = small + [Slot("fork", (0.1, 0.15), 0.3), Slot("apple", (-0.2, 0.1), 0.0)]
+    kept = rendering.layout_renderer(Counter(s.label for s in large))
+    assert rendering.layout_renderer(Counter(s.label for s in small)) is kept
+    for slots in (small, large):
+        alone = LayoutRenderer(Counter(s.label for s in slots)).render(slots, labels=False)
+        drawn = kept.render(slots, labels=False)
+        assert np.array_equal(alone[0], drawn[0])
+        assert np.array_equal(alone[1], drawn[1], equal_nan=True)
+    grown = rendering.layout_renderer(Counter({"fork": 3, "book": 1}))
+    assert grown is not kept
+    assert {label: len(names) for label, names in grown.instances.items()} == {
+        "fork": 3, "cup": 1, "apple": 1, "book": 1}
+    small_camera = CameraSpec(width=320, height=240)
+    other = rendering.layout_renderer(Counter({"fork": 1}), small_camera)
+    assert other is not grown and other.camera.width == 320
+    assert rendering.layout_renderer(Counter({"fork": 1})) is grown
+    monkeypatch.setattr(rendering, "KEPT_RENDERERS", 1)
+    rendering.layout_renderer(Counter({"fork": 1}), CameraSpec(width=160, height=120))
+    assert rendering.layout_renderer(Counter({"fork": 1})) is not grown  # no longer kept
 
 
 def test_inpainting_leaves_no_trace_of_a_removed_object():
