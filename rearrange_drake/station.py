@@ -37,6 +37,7 @@ from pydrake.manipulation import (MakeMultibodyStateToWsgStateSystem,
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlant, MultibodyPlantConfig
 from pydrake.multibody.tree import ModelInstanceIndex, PdControllerGains
+from pydrake.systems.analysis import Simulator
 from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import (ConstantVectorSource, MatrixGain,
@@ -336,3 +337,12 @@ def hold_home(builder: DiagramBuilder, station: Station) -> None:
         width.set_name(f"{arm.name}.open")
         builder.Connect(width.get_output_port(),
                         station.diagram.GetInputPort(f"{arm.name}.gripper_width"))
+
+
+def home_simulator(station: Station) -> Simulator:
+    """A Simulator of the station alone, every arm held at home with its gripper open
+    (hold_home): what the station's own benches and tests run."""
+    builder = DiagramBuilder()
+    builder.AddSystem(station.diagram)
+    hold_home(builder, station)
+    return Simulator(builder.Build())

@@ -2,11 +2,9 @@
 
 import numpy as np
 import pytest
-from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder
 
 from rearrange_drake.scenario import load_scenario
-from rearrange_drake.station import hold_home, make_station
+from rearrange_drake.station import home_simulator, make_station
 
 from conftest import ROOT
 
@@ -15,11 +13,7 @@ from conftest import ROOT
 def mixed():
     scenario = load_scenario(ROOT / "scenarios" / "mixed_two_arms.yaml")
     station = make_station(scenario)
-    builder = DiagramBuilder()
-    builder.AddSystem(station.diagram)
-    hold_home(builder, station)
-    simulator = Simulator(builder.Build())
-    return scenario, station, simulator
+    return scenario, station, home_simulator(station)
 
 
 def test_ports(mixed):
@@ -105,10 +99,7 @@ def test_every_catalogue_object_rests_where_it_is_put():
     scenario = scenario_from_dict({"robots": [{"kind": "ur3", "base_xyz": [0, -0.42, 0.75],
                                                "base_yaw_deg": 90}], "objects": objects})
     station = make_station(scenario)
-    builder = DiagramBuilder()
-    builder.AddSystem(station.diagram)
-    hold_home(builder, station)
-    simulator = Simulator(builder.Build())
+    simulator = home_simulator(station)
     simulator.AdvanceTo(1.0)
     plant_context = station.plant.GetMyContextFromRoot(simulator.get_context())
     for spec in scenario.objects:

@@ -175,16 +175,10 @@ def machine_reference() -> float:
     every version of the planning code, so a run's real-time factor can be read against it."""
     import time
 
-    from pydrake.systems.analysis import Simulator
-    from pydrake.systems.framework import DiagramBuilder
-
     from rearrange_drake.scenario import load_scenario
-    from rearrange_drake.station import hold_home, make_station
-    station = make_station(load_scenario(REFERENCE_SCENARIO, ["camera.noise=none"]))
-    builder = DiagramBuilder()
-    builder.AddSystem(station.diagram)
-    hold_home(builder, station)
-    simulator = Simulator(builder.Build())
+    from rearrange_drake.station import home_simulator, make_station
+    simulator = home_simulator(make_station(load_scenario(REFERENCE_SCENARIO,
+                                                          ["camera.noise=none"])))
     simulator.Initialize()
     best = math.inf
     for k in range(REFERENCE_REPEATS):  # bounded

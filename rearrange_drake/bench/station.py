@@ -24,20 +24,14 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> dict:
-    from pydrake.systems.analysis import Simulator
-    from pydrake.systems.framework import DiagramBuilder
-
     from rearrange_drake.scenario import load_scenario
-    from rearrange_drake.station import hold_home, make_station
+    from rearrange_drake.station import home_simulator, make_station
 
     scenario = load_scenario(args.scenario, [f"simulation.max_duration={args.duration}"])
     cases = []
     for k in steps(range(args.repeats), args.repeats, args, "repeats"):
         station = make_station(scenario)
-        builder = DiagramBuilder()
-        builder.AddSystem(station.diagram)
-        hold_home(builder, station)
-        simulator = Simulator(builder.Build())
+        simulator = home_simulator(station)
         context = simulator.get_mutable_context()
         station_context = station.diagram.GetMyContextFromRoot(context)
 
