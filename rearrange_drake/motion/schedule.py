@@ -1,6 +1,6 @@
 """One move as a timed gripper pose and jaw schedule: approach from above, grasp, lift, carry
-along the LfD path, place, release, retreat; and the rollout that checks differential IK
-follows it as execution runs it."""
+along the LfD path, place, release, retreat; and differential IK rolled out along it (`follow`):
+the check that the arm can follow the move, and the joints the arm is then commanded."""
 
 import copy
 import dataclasses as dc
@@ -318,9 +318,10 @@ def follow(arm, schedule: MoveSchedule, check: bool = True) -> PiecewisePolynomi
                     _lag(arm, q, poses.GetPose(t))[0] > TRACK_PATH_TOLERANCE
                     or arm.gripper_clearance(q, SELF_CLEARANCE) < SELF_CLEARANCE):
                 return None
-        position, angle = _lag(arm, q, poses.GetPose(check_time))
-        if check and (position > TRACK_TOLERANCE or angle > TRACK_ANGLE_TOLERANCE):
-            return None
+        if check:
+            position, angle = _lag(arm, q, poses.GetPose(check_time))
+            if position > TRACK_TOLERANCE or angle > TRACK_ANGLE_TOLERANCE:
+                return None
     if len(times) == 1:  # a schedule of no duration: held where it starts
         times.append(t + DIFF_IK_PERIOD)
         knots.append(q)
