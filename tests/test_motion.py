@@ -127,6 +127,32 @@ def test_tiago_crosses_a_change_of_branch_with_its_torso_up(tiago):
     assert lowest > TABLE_HEIGHT + tallest + TRANSIT_CLEARANCE - 0.01
 
 
+def test_ik_from_home_is_not_solved_twice(ur3, monkeypatch):
+    """_ik_seeds leaves home out when the seed is home, the restarts the same: SNOPT from
+    the same seed gives the same answer, a pose in reach or out of it, so the second solve
+    only cost time (an unreachable grasp asked from home: two failures a yaw)."""
+    from rearrange_drake.motion import arm_model
+    seeds = arm_model._ik_seeds(ur3, ur3.home)
+    other = arm_model._ik_seeds(ur3, ur3.home + 0.1)
+    assert len(seeds) == 1 + arm_model.IK_RESTARTS and len(other) == len(seeds) + 1
+    np.testing.assert_array_equal(other[1], ur3.home)
+    for a, b in zip(seeds[1:], other[2:]):
+        np.testing.assert_array_equal(a, b)
+    here = ur3.grasp_pose(ur3.home)
+    near = RigidTransform(here.rotation(), here.translation() + [0.03, 0.02, -0.02])
+    far = RigidTransform(top_down_rotation(0.3), [0.0, 0.5, 0.76])  # 0.9 m from the base
+    for X in (near, far):
+        first, again = solve_ik(ur3, X, ur3.home), solve_ik(ur3, X, ur3.home)
+        assert (first is None) == (again is None) == (X is far)
+        assert first is None or np.array_equal(first, again)
+    calls = []
+    solve = arm_model.solve_ik
+    monkeypatch.setattr(arm_model, "solve_ik",
+                        lambda *args, **kw: calls.append(1) or solve(*args, **kw))
+    assert arm_model.solve_top_down(ur3, far.translation(), 0.3, ur3.home) is None
+    assert len(calls) == 2 * (1 + arm_model.IK_RESTARTS)
+
+
 def test_ik_gives_the_turn_of_a_joint_nearest_the_seed(ur3, tiago):
     # mixed_two_arms: the UR3 parked, then sent above a pair of scissors. IK from a random
     # restart put the shoulder lift at 4.72 rad (-1.56 a turn less) and the last wrist at

@@ -528,12 +528,16 @@ IK_RESTARTS = 8  # extra seeds tried (deterministically) when the given ones fai
 
 
 def _ik_seeds(arm: ArmModel, q_seed) -> list[np.ndarray]:
-    """The seed, home, then IK_RESTARTS reproducible seeds inside the joint limits (SNOPT is
-    local: a far seed can fail where the pose is fine)."""
+    """The seed, home (unless the seed is home: the same solve again gives the same answer,
+    and an unreachable pose asked from home cost two SNOPT failures a yaw for nothing), then
+    IK_RESTARTS reproducible seeds inside the joint limits (SNOPT is local: a far seed can
+    fail where the pose is fine; test_motion: test_ik_from_home_is_not_solved_twice)."""
     rng = np.random.default_rng(0)
-    return [np.asarray(q_seed, float), arm.home] + [
-        rng.uniform(arm.lower + arm.margins, arm.upper - arm.margins)
-        for _ in range(IK_RESTARTS)]
+    seeds = [np.asarray(q_seed, float)]
+    if not np.array_equal(seeds[0], arm.home):
+        seeds.append(np.asarray(arm.home, float))
+    return seeds + [rng.uniform(arm.lower + arm.margins, arm.upper - arm.margins)
+                    for _ in range(IK_RESTARTS)]
 
 
 def solve_ik_seeds(arm: ArmModel, X_WG: RigidTransform, q_seed) -> np.ndarray | None:
