@@ -15,7 +15,7 @@ import functools
 
 from rearrange_drake.execution.parking import park_candidates, table_hider
 from rearrange_drake.imagination.imagine import make_imaginer
-from rearrange_drake.motion.arm_model import ArmModel, make_arm_model
+from rearrange_drake.motion.arm_model import make_arm_model
 from rearrange_drake.motion.reach import Reach
 from rearrange_drake.perception.fusion import FUSED_FRAMES
 from rearrange_drake.perception.observe import make_segmenter, scene_reader

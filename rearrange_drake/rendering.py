@@ -89,7 +89,9 @@ def layout_renderer(counts: Counter, camera: CameraSpec | None = None) -> Layout
     """A LayoutRenderer holding at least `counts` of every class, for the camera, kept per
     process (the KEPT_RENDERERS latest cameras): building one costs 0.2 s, and a batch
     worker's next table asks for one again. Instances a layout does not use wait out of
-    sight, so a renderer holding more draws a layout to the same pixels (test_imagination:
+    sight, so a renderer holding more draws a layout to the same colour and depth pixels
+    (its label image numbers the instances otherwise; imagination reads no labels;
+    test_imagination:
     test_a_kept_renderer_draws_what_a_new_one_draws); one too small is replaced by one
     holding the most of each class asked for so far."""
     camera = (camera or CameraSpec()).noise_free()

@@ -76,7 +76,7 @@ def color_image_array(station: Station, station_context) -> np.ndarray:
 
 def build_simulation(scenario: Scenario, meshcat=None):
     """The station, the rearrangement wired around it and an arm contact log, in one diagram:
-    (station, rearrangement, contact log, Simulator), the arms' differential IK initialised."""
+    (station, rearrangement, contact log, Simulator)."""
     station = make_station(scenario, meshcat=meshcat)
     builder = DiagramBuilder()
     builder.AddSystem(station.diagram)

@@ -216,7 +216,8 @@ def test_park_candidates_are_solved_once_per_arm_and_camera(ur3, monkeypatch):
     same poses for an arm of the same kind, base and home built again (a batch worker's next
     run), solved anew for another base or camera, the KEPT_PARKS latest setups kept."""
     from rearrange_drake.execution import parking
-    X_WC = np.array(RigidTransform(RotationMatrix.MakeXRotation(math.pi), [0, 0, 1.75]).GetAsMatrix4())
+    X_WC = np.array(RigidTransform(RotationMatrix.MakeXRotation(math.pi),
+                                   [0, 0, 1.75]).GetAsMatrix4())
     camera = CameraModel(640, 480, 579.4, 579.4, 320.0, 240.0, X_WC)
     solved = []
     find = parking.find_park_candidates

@@ -14,8 +14,8 @@ replans (a retry).
 
 Free space is crossed in joint space (to an IK solution seeded from where the arm is), so no
 Cartesian path runs through a singularity; every contact phase (descend, grasp, lift, carry
-along the LfD path, place, release, retreat) is a Cartesian pose schedule, tracked by
-differential IK.
+along the LfD path, place, release, retreat) is a Cartesian pose schedule, which the arm
+follows in joint space as differential IK rolled out along it (motion.schedule.follow).
 """
 
 import dataclasses as dc
@@ -132,8 +132,8 @@ class Executor:
 
     def _park_arm(self, ex: Execution, arm: str, r: Readings, t: float):
         """The arm's command to a park pose, through the high waypoints; and its end time.
-        Held in joint space until its next command: differential IK would let a redundant arm
-        drift in its null space, maybe into view."""
+        Held there in joint space until its next command (a park has no Cartesian schedule:
+        ArmCommand.follow None)."""
         model = self.arms[arm]
         q_now = r.arms[arm].q
         pose, q_park = park_target(model, self.park_poses[arm], q_now, self.hides_table)

@@ -48,7 +48,9 @@ def dataset_ranking(name: str) -> tuple:
     """The capacities (and their weight curves) a shipped dataset's paths mix under
     PATH_CONFIG (lfd.relevance.ranking), chosen once per process: the cross-validation
     depends on the demonstrations alone, not on the move, and is most of a path's cost
-    (test_tpgmm: test_table_paths_choose_each_datasets_capacities_once)."""
+    (test_tpgmm: test_table_paths_choose_each_datasets_capacities_once). Keyed by the name
+    alone: PATH_CONFIG and the shipped datasets are not to be changed in a running process,
+    and the configs it hands out are shared (its curves read-only)."""
     members, curves = ranking(list(shipped_dataset(name)), PATH_CONFIG)
     curves.flags.writeable = False  # shared by every path of the process
     return tuple(members), curves

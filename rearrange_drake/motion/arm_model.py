@@ -176,7 +176,9 @@ class ArmModel:
 
     def diff_ik_step(self, q, X_WG: RigidTransform, parameters) -> np.ndarray | None:
         """One step of Drake's differential IK from q towards X_WG: the next joints, or None
-        when it finds no solution or is stuck (a joint at its limit in the way)."""
+        when it finds no solution or is stuck (a joint at its limit in the way; Drake's
+        DifferentialInverseKinematicsIntegrator would still apply a stuck step's small
+        velocities, the rollout holds)."""
         context = self._scratch_context()
         self.plant.SetPositions(context, q)
         result = DoDifferentialInverseKinematics(self.plant, context, X_WG, self.grasp_frame,

@@ -50,7 +50,10 @@ class MoveSchedule:
     t_lift: float  # when the object should be off the table (grasp check)
     q_above: np.ndarray  # joints at the first pose, on the branch the move was checked on
     tracked: bool = True  # differential IK, rolled out, follows it (motion.tracks)
-    joints: PiecewisePolynomial | None = None  # that rollout: the arm's joint command
+    # That rollout (motion.schedule.follow), the arm's joint command: set by schedule_move and
+    # schedule_push, shared with the executor's ArmCommand, so never changed in place
+    # (shifted copies it).
+    joints: PiecewisePolynomial | None = None
 
     @property
     def end(self) -> float:
@@ -143,7 +146,8 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
     differential IK follows (`tracks`), else
     the first: IK finds each pose afresh, differential IK only moves along the Jacobian and can
     run a joint into its limit on a branch IK found
-    (test_motion: test_a_move_differential_ik_cannot_follow_gets_another_jaw_plan); each plan
+    (test_motion: test_a_move_differential_ik_cannot_follow_is_slowed_or_replaced_until_it_can);
+    each plan
     first at full speed, then slower (PACES: near its joint limits an arm cannot follow the
     full speed: test_motion: test_tiagos_differential_ik_follows_a_move_near_its_joint_limits);
     none followed, the first plan at the slowest pace, marked untracked. Plans that keep the

@@ -9,7 +9,8 @@ Cartesian schedule, else the joint command's own pose; for plots or a user's own
 
 Its behaviour is execution.executor.Executor.step: every period the system reads its ports
 into execution.state.Readings, steps the executor and keeps the Execution in its abstract
-state. Every output reads only that state and time, so there is no direct feedthrough and the loop through capture_request is not algebraic.
+state. Every output reads only that state and time, so there is no direct feedthrough and
+the loop through capture_request is not algebraic.
 """
 
 from pydrake.common.value import AbstractValue
