@@ -91,9 +91,8 @@ def layout_renderer(counts: Counter, camera: CameraSpec | None = None) -> Layout
     worker's next table asks for one again. Instances a layout does not use wait out of
     sight, so a renderer holding more draws a layout to the same colour and depth pixels
     (its label image numbers the instances otherwise; imagination reads no labels;
-    test_imagination:
-    test_a_kept_renderer_draws_what_a_new_one_draws); one too small is replaced by one
-    holding the most of each class asked for so far."""
+    test_imagination: test_a_kept_renderer_draws_what_a_new_one_draws); one too small is
+    replaced by one holding the most of each class asked for so far."""
     camera = (camera or CameraSpec()).noise_free()
     key = dc.astuple(camera)
     kept = _kept_renderers.get(key)

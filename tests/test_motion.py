@@ -25,7 +25,7 @@ from rearrange_drake.motion.jaws import (APPROACH, ARM_TABLE_CLEARANCE, CARRY, F
                                          JAW_MARGIN, RELEASE_MARGIN, finger_footprints,
                                          jaw_opening, move_geometry, move_jaw_plans, plan_move)
 from rearrange_drake.motion.reach import Reach
-from rearrange_drake.motion.schedule import _schedule, schedule_move, tracks
+from rearrange_drake.motion.schedule import _schedule, follow, schedule_move
 from rearrange_drake.motion.transit import (TRANSIT_CLEARANCE, TRANSIT_HEIGHT, TRANSIT_SINK,
                                             crossing_sink, held_up, transit_waypoints)
 from rearrange_drake.scene import Move
@@ -366,7 +366,7 @@ def test_a_move_differential_ik_follows_folded_is_not_tracked(ur3):
     # random_ur3_2 of the dense tables: a phone's IK chain kept the UR3's links 47 mm off its
     # gripper, but differential IK, following the same poses at full pace, turned the elbow
     # over (0.34 -> -2.01) and set the phone down with the fingers against the upper arm;
-    # tracks passed it (the pose was followed), and the next move's transit began folded.
+    # the rollout passed it (the pose was followed), and the next move's transit began folded.
     from rearrange_drake.motion.jaws import SELF_CLEARANCE
     q_seed = np.array([0.437, -1.256, 1.735, -2.051, -1.571, -4.276])
     move = Move(0, "cell phone", "ur3", (-0.26, 0.04, 4.28842), (-0.17262, -0.15926, 1.57079),
@@ -375,7 +375,7 @@ def test_a_move_differential_ik_follows_folded_is_not_tracked(ur3):
     plan = next(p for p in move_jaw_plans(move.label, move.pick, move.place, ur3, q_seed, g)
                 if abs(p.q_above[5] + 3.989) < 0.01)  # the jaw plan the run took
     assert ur3.gripper_clearance(plan.q_above) >= SELF_CLEARANCE
-    assert not tracks(ur3, _schedule(move, g, plan, 0.0, 1.0, ur3))
+    assert follow(ur3, _schedule(move, g, plan, 0.0, 1.0, ur3)) is None
     chosen = schedule_move(move, ur3, 0.0, q_seed)
     assert chosen.tracked  # slower, or by another plan, it keeps clear
 
@@ -573,7 +573,7 @@ def test_a_move_differential_ik_cannot_follow_is_slowed_or_replaced_until_it_can
     """TIAGo turning a cup where it stands, from a branch with its wrist roll near its limit.
     The IK chain of every jaw plan now runs on to the retreat (the plan that drove the wrist
     roll into its limit there is no longer offered); at full pace differential IK still lags
-    the one left, and schedule_move slows it until the rollout (motion.schedule.tracks)
+    the one left, and schedule_move slows it until the rollout (motion.schedule.follow)
     follows it. The rollout agrees with Drake's integrator on both. (Timed for 0.9 of the
     rated joint speeds and segments of 0.2 s at least, where full pace lags on this move; the
     mechanism, not the timing: with follow_ik's chain the move's joint travel changed a little
@@ -586,10 +586,10 @@ def test_a_move_differential_ik_cannot_follow_is_slowed_or_replaced_until_it_can
     g = move_geometry(move.label, move.pick, move.place)
     plan = next(move_jaw_plans(move.label, move.pick, move.place, tiago, q_near_limit, g))
     fast = _schedule(move, g, plan, 0.0, 1.0, tiago)
-    assert not tracks(tiago, fast)
+    assert follow(tiago, fast) is None
     assert _integrator_lag(tiago, fast)[0] > 0.005
     chosen = schedule_move(move, tiago, 0.0, q_near_limit)
-    assert chosen.tracked and tracks(tiago, chosen) and chosen.end > fast.end
+    assert chosen.tracked and follow(tiago, chosen) is not None and chosen.end > fast.end
     worst, worst_angle = _integrator_lag(tiago, chosen)
     assert worst < 0.005 and worst_angle < 0.02
 

@@ -50,7 +50,7 @@ class MoveRecord:
     pick: tuple = ()  # the object's (x, y, yaw) where it was picked
     place: tuple = ()  # and where it was to go
     waited: float = 0.0  # s the move was held at its checkpoints for the arm to arrive
-    tracked: bool = True  # its schedule is one differential IK follows (motion.schedule.tracks)
+    tracked: bool = True  # its schedule is one differential IK follows (motion.schedule.follow)
     grasp_slide: float = 0.0  # m the grasp point was slid along the object (scene.Move)
     grasp_raise: float = 0.0  # m the fingertips were raised on it (scene.Move)
     push: bool = False  # pushed along its length with the jaws closed (scene.Move.push)

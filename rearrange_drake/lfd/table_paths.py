@@ -42,7 +42,6 @@ def lfd_path(start_xy, goal_xy, n: int = PATH_POINTS) -> np.ndarray:
     return path[keep]
 
 
-
 @functools.cache
 def dataset_ranking(name: str) -> tuple:
     """The capacities (and their weight curves) a shipped dataset's paths mix under

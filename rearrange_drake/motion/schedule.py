@@ -33,7 +33,7 @@ JAW_MOVE_TIME = 0.3  # s: each change of the jaw command is a smooth step this l
 # (test_grasp: test_jaws_let_go_without_opening_past_the_release_width)
 JOINT_SPEED_SHARE = 0.7  # of each joint's rated speed a segment's timing plans for (at its
 # minimum-jerk peak): differential IK may use VELOCITY_SHARE (0.8), the rest is room to track;
-# each move's rollout (tracks) checks it is enough, else the move is slowed (PACES)
+# each move's rollout (follow) checks it is enough, else the move is slowed (PACES)
 TRACK_TOLERANCE = 0.002  # m: differential IK, rolled out, comes this close at each checkpoint
 TRACK_ANGLE_TOLERANCE = 0.02  # rad
 TRACK_PATH_TOLERANCE = 0.005  # m: and this close everywhere between them
@@ -49,7 +49,7 @@ class MoveSchedule:
     path_xy: np.ndarray  # the carried path in the table plane, for plots
     t_lift: float  # when the object should be off the table (grasp check)
     q_above: np.ndarray  # joints at the first pose, on the branch the move was checked on
-    tracked: bool = True  # differential IK, rolled out, follows it (motion.tracks)
+    tracked: bool = True  # differential IK, rolled out, follows it (`follow` with check)
     # That rollout (motion.schedule.follow), the arm's joint command: set by schedule_move and
     # schedule_push, shared with the executor's ArmCommand, so never changed in place
     # (shifted copies it).
@@ -143,11 +143,10 @@ def schedule_move(move, arm, t0: float, q_seed) -> MoveSchedule | None:
     """The move's pose and jaw schedule, starting above the pick at time t0 (the arm gets
     there in joint space first: see execution.executor), or None if IK fails. Of the jaw plans
     (at most MAX_ROLLOUTS, the one soonest done from q_seed first), the first whose schedule
-    differential IK follows (`tracks`), else
-    the first: IK finds each pose afresh, differential IK only moves along the Jacobian and can
-    run a joint into its limit on a branch IK found
-    (test_motion: test_a_move_differential_ik_cannot_follow_is_slowed_or_replaced_until_it_can);
-    each plan
+    differential IK follows (`follow`), else the first: IK finds each pose afresh,
+    differential IK only moves along the Jacobian and can run a joint into its limit on a
+    branch IK found (test_motion:
+    test_a_move_differential_ik_cannot_follow_is_slowed_or_replaced_until_it_can); each plan
     first at full speed, then slower (PACES: near its joint limits an arm cannot follow the
     full speed: test_motion: test_tiagos_differential_ik_follows_a_move_near_its_joint_limits);
     none followed, the first plan at the slowest pace, marked untracked. Plans that keep the
@@ -197,7 +196,7 @@ def schedule_push(move, arm, t0: float, q_seed) -> MoveSchedule | None:
     down PUSH_GAP behind the object's end to PUSH_HEIGHT (motion.push), along its length
     until it stands at move.place, straight up again; the jaws across the object as for a
     grasp. Of the jaw plans (IK along the whole of it, at most MAX_ROLLOUTS, the nearest
-    first), the first whose schedule differential IK follows at some pace (`tracks`), else
+    first), the first whose schedule differential IK follows at some pace (`follow`), else
     the first, untracked; None if IK fails (test_motion: test_a_push_schedule_slides_the_
     object_along_its_length)."""
     cls = load_catalogue()[move.label]
@@ -286,11 +285,6 @@ def _untracked(arm, schedule: MoveSchedule) -> MoveSchedule:
     """A schedule no rollout followed, marked so, with its whole rollout as the joint command
     all the same (the arm does what differential IK would)."""
     return dc.replace(schedule, tracked=False, joints=follow(arm, schedule, check=False))
-
-
-def tracks(arm, schedule: MoveSchedule) -> bool:
-    """Whether differential IK, rolled out along the schedule, follows it (`follow`)."""
-    return follow(arm, schedule) is not None
 
 
 def follow(arm, schedule: MoveSchedule, check: bool = True) -> PiecewisePolynomial | None:
