@@ -190,6 +190,20 @@ def test_a_finished_batch_is_not_run_over_and_a_changed_one_not_resumed(tmp_path
     assert (tmp_path / RESULTS).read_text().count("\n") == 1  # nothing written
 
 
+def test_an_engine_starts_with_its_workers_ready():
+    """A local engine's start returns with min(jobs, runs) workers that have imported what
+    a run needs (task.warm_up), so that a batch's clock starts with them ready."""
+    engine = LocalEngine(2)
+    try:
+        engine.start(1)
+        assert len(engine._workers) == 1
+        worker = engine._workers[0]
+        assert worker.ready and worker.process.is_alive() and worker.task is None
+    finally:
+        engine.shutdown()
+    assert not engine._workers
+
+
 def test_a_ray_address_where_nothing_answers_is_one_clear_error():
     pytest.importorskip("ray")
     with pytest.raises(BatchError, match="no Ray cluster answers there"):
@@ -240,7 +254,11 @@ def test_both_engines_give_the_same_figures(tmp_path, local_ray):
     runs = build_runs(tables=tiny_tables([0], duration=4.0),
                       grid=[("camera.noise", ["none", "kinect"])])
     local = run_batch(runs, tmp_path / "local", LocalEngine(1), run_timeout=240)
-    ray = run_batch(runs, tmp_path / "ray", RayEngine(2), run_timeout=240)
+    engine = RayEngine(2)
+    ray = run_batch(runs, tmp_path / "ray", engine, run_timeout=240)
+    # Ray's start readied two workers (task.warm_up), and those ran the runs.
+    assert len(set(engine.warmed)) == 2 and {r["worker"] for r in ray.records} <= \
+        set(engine.warmed)
     assert local.lost == ray.lost == 0 and len(local.records) == len(ray.records) == 2
     for a, b in zip(local.records, ray.records):
         assert a["key"] == b["key"] and same_figures(a, b) == {}, a["key"]
@@ -312,7 +330,7 @@ def test_an_interrupted_batch_resumes_and_skips_the_finished_runs(tmp_path):
 
 
 @pytest.mark.slow
-def test_scaling_is_two_batches_of_identical_runs_with_2_then_1_workers(monkeypatch):
+def test_scaling_is_batches_of_identical_runs_with_2_1_1_and_2_workers(monkeypatch):
     from rearrange_drake.bench import e2e
     from rearrange_drake.batch import runner
     monkeypatch.setattr(e2e, "SCALING_DURATION", 2.0)
@@ -321,18 +339,23 @@ def test_scaling_is_two_batches_of_identical_runs_with_2_then_1_workers(monkeypa
     monkeypatch.setattr(runner, "run_batch", lambda runs, *a, **k: (batches.append(runs),
                                                                    run_batch(runs, *a, **k))[1])
     calibration = e2e.scaling("local", None, 2)
-    two, one = calibration["batches"]
-    assert (two["workers"], one["workers"]) == (2, 1) and calibration["lost"] == 0
-    assert sorted(r["case"] for r in two["runs"]) == ["scaling_0", "scaling_1"]
+    measured = calibration["batches"]
+    # 2, 1, 1, 2: a steady drift of the machine's speed weighs on both alike
+    assert [b["workers"] for b in measured] == [2, 1, 1, 2] and calibration["lost"] == 0
+    assert all(sorted(r["case"] for r in b["runs"]) == ["scaling_0", "scaling_1"]
+               for b in measured)
     # copies of one table, so each worker gets the same work (seeds end at different times)
     scenarios = [{**r.raw, "name": ""} for runs in batches for r in runs]
-    assert len(scenarios) == 4 and all(s == scenarios[0] for s in scenarios)
-    assert len({r["worker"] for r in two["runs"]}) == 2 and len({r["worker"] for r in
-                                                               one["runs"]}) == 1
-    assert calibration["scaling_2_workers"] == pytest.approx(
-        two["runs_per_hour"] / one["runs_per_hour"])
+    assert len(scenarios) == 8 and all(s == scenarios[0] for s in scenarios)
+    assert all(len({r["worker"] for r in b["runs"]}) == b["workers"] for b in measured)
+    # each batch's own engine: no worker of one batch runs in another
+    assert len({r["worker"] for b in measured for r in b["runs"]}) == 6
+    # throughput over both batches of a kind: runs over their wall seconds together
+    walls = {w: sum(b["wall_s"] for b in measured if b["workers"] == w) for w in (1, 2)}
+    assert calibration["scaling_2_workers"] == pytest.approx(walls[1] / walls[2])
+    assert calibration["runs_per_hour"]["2"] == pytest.approx(3600 * 4 / walls[2], abs=0.01)
     assert 0.5 < calibration["scaling_2_workers"] < 2.5
-    assert all(0 < batch["reference_s_before"] < 5 for batch in (two, one))
+    assert all(0 < batch["reference_s_before"] < 5 for batch in measured)
 
 
 @pytest.mark.slow

@@ -9,6 +9,11 @@ record)` or `Lost(task_id, why)` (the worker died: killed, out of memory, its no
   local Ray instance started for the batch, loopback only. Ray retries a task whose worker
   died (max_retries=LOST_WORKER_RETRIES); what it gives up on is reported lost.
 
+Both start with their workers ready: `start(tasks)` starts as many workers as the batch can
+use (jobs, or fewer for fewer runs) and returns once each has imported what a run needs
+(task.warm_up), or after WARM_UP_TIMEOUT_S; a batch's clock starts then, so its throughput
+is the workers' and not their start-up's (bench e2e's scaling_2_workers).
+
 Every wait is bounded: poll(timeout) returns after at most `timeout` seconds.
 """
 
@@ -28,6 +33,8 @@ LOST_WORKER_RETRIES = 3
 # on either engine (test_batch: test_both_engines_give_the_same_figures).
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 STOP_GRACE_S = 10.0  # a worker told to stop is killed after this long
+WARM_UP_TIMEOUT_S = 120.0  # start waits this long at most for its workers to be ready
+READY = "ready"  # a local worker's first message: (READY, its id) once warm_up is done
 CONNECT_TIMEOUT_S = 5.0  # a Ray address that does not answer a TCP connect in this long is bad
 
 
@@ -53,7 +60,11 @@ def default_jobs() -> int:
 def _worker_main(conn) -> None:
     """A local worker: runs tasks from conn until told to stop (None) or conn closes."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the batch's to handle
-    from rearrange_drake.batch.task import execute
+    from rearrange_drake.batch.task import execute, warm_up
+    try:
+        conn.send((READY, warm_up()))
+    except (BrokenPipeError, OSError):
+        return
     while True:
         try:
             message = conn.recv()
@@ -82,6 +93,22 @@ class _Worker:
                     os.environ[k] = v
         child.close()
         self.task = None  # the task id it runs now
+        self.ready = False  # its warm_up is done
+        self.closed = False  # its end of the pipe closed: it has exited or is exiting
+
+    def receive(self):
+        """The result (task_id, record) the worker has sent, if one is waiting; None if none
+        is. Its ready message is taken on the way."""
+        try:
+            while self.conn.poll():
+                message = self.conn.recv()
+                if message[0] == READY:
+                    self.ready = True
+                    continue
+                return message
+        except (EOFError, OSError):
+            self.closed = True
+        return None
 
     def kill(self) -> None:
         if self.process.is_alive():
@@ -100,8 +127,23 @@ class LocalEngine:
         self._workers: list[_Worker] = []
         self.address = None
 
-    def start(self) -> None:
-        pass  # workers start with their first task
+    def start(self, tasks: int | None = None) -> None:
+        """Starts min(jobs, tasks) workers and waits until each is ready (module docstring);
+        a worker lost later is replaced by the next submit."""
+        n = self.jobs if tasks is None else max(0, min(self.jobs, tasks))
+        while len(self._workers) < n:
+            self._workers.append(_Worker(self._context))
+        deadline = time.monotonic() + WARM_UP_TIMEOUT_S
+        for w in self._workers:
+            while not (w.ready or w.closed) and w.process.is_alive():
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return  # not ready yet: its first run waits for it
+                try:
+                    if w.conn.poll(min(left, 1.0)) and w.receive() is not None:
+                        raise RuntimeError("a result from a worker given no task")  # a bug
+                except (EOFError, OSError):
+                    break
 
     def submit(self, task_id: int, spec: dict, running_dir: str | None) -> None:
         worker = next((w for w in self._workers if w.task is None), None)
@@ -125,15 +167,12 @@ class LocalEngine:
         wait([w.conn for w in busy] + [w.process.sentinel for w in busy], timeout)
         events = []
         for w in busy:
-            if w.conn.poll():
-                try:
-                    task_id, record = w.conn.recv()
-                except (EOFError, OSError):
-                    task_id = None
-                if task_id is not None:
-                    w.task = None
-                    events.append(Done(task_id, record))
-                    continue
+            message = w.receive()
+            if message is not None:
+                task_id, record = message
+                w.task = None
+                events.append(Done(task_id, record))
+                continue
             if not w.process.is_alive():
                 code = w.process.exitcode
                 why = (f"worker {w.process.pid} was killed by signal {-code}" if code and code < 0
@@ -201,8 +240,9 @@ class RayEngine:
         self._refs = {}  # ObjectRef -> task id
         self._started_ray = False
         self._ray = None
+        self.warmed: list[str] = []  # ids of the workers start made ready
 
-    def start(self) -> None:
+    def start(self, tasks: int | None = None) -> None:
         require_ray()
         import ray
         self._ray = ray
@@ -240,6 +280,28 @@ class RayEngine:
             self.jobs = max(1, int(ray.cluster_resources().get("CPU", 1)))
         from rearrange_drake.batch.task import execute
         self._remote = ray.remote(num_cpus=1, max_retries=LOST_WORKER_RETRIES)(execute)
+        self.warmed = self._warm_up(self.jobs if tasks is None else max(0, min(self.jobs, tasks)))
+
+    def _warm_up(self, n: int) -> list[str]:
+        """task.warm_up as n tasks of one CPU each, at once: n workers ready to run (a
+        local instance's own daemons also finish starting meanwhile). Returns the ids of
+        the workers that warmed up within WARM_UP_TIMEOUT_S; one that did not, or was lost,
+        is left to the batch's runs."""
+        ray = self._ray
+        from rearrange_drake.batch.task import warm_up
+        remote = ray.remote(num_cpus=1, max_retries=0)(warm_up)
+        refs = [remote.remote() for _ in range(n)]
+        ready, pending = ray.wait(refs, num_returns=len(refs), timeout=WARM_UP_TIMEOUT_S) \
+            if refs else ([], [])
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        warmed = []
+        for ref in ready:
+            try:
+                warmed.append(ray.get(ref, timeout=CONNECT_TIMEOUT_S))
+            except ray.exceptions.RayError:
+                pass
+        return warmed
 
     def submit(self, task_id: int, spec: dict, running_dir: str | None) -> None:
         self._refs[self._remote.remote(spec, running_dir)] = task_id

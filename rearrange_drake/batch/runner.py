@@ -92,7 +92,8 @@ def run_batch(runs, out, engine, retries: int = 1, run_timeout: float = 0.0,
     queue = collections.deque(r for r in runs if r.key not in finished)
     errors, lost = collections.Counter(), collections.Counter()
     if queue:
-        engine.start()  # before anything is written: a missing Ray, a bad address
+        # Before anything is written (a missing Ray, a bad address); the workers ready.
+        engine.start(len(queue))
     results = ResultsFile(out)
     try:
         results.open()

@@ -68,6 +68,20 @@ def run_one(spec: dict) -> dict:
     return figures(report, wall, scenario.name, spec["setup"])
 
 
+def worker_id() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def warm_up() -> str:
+    """Imports what every run needs (the simulation and the scenario reader: about 1 s of a
+    worker's first run otherwise); every engine calls it in each worker as it starts, so
+    that `start` returns with its workers ready to run (test_batch:
+    test_an_engine_starts_with_its_workers_ready). Returns the worker's id."""
+    import rearrange_drake.run  # noqa: F401
+    import rearrange_drake.scenario  # noqa: F401
+    return worker_id()
+
+
 def execute(spec: dict, running_dir: str | None = None) -> dict:
     """The task every engine runs: {"status": "ok", figures...} or {"status": "error",
     "error": the traceback}. While it runs, running_dir (when given) holds a file
@@ -75,7 +89,7 @@ def execute(spec: dict, running_dir: str | None = None) -> dict:
     kill a worker through it)."""
     from rearrange_drake.batch.runs import slug
     marker = Path(running_dir) / f"{slug(spec['key'])}.pid" if running_dir else None
-    worker = f"{socket.gethostname()}:{os.getpid()}"
+    worker = worker_id()
     if marker is not None:
         try:
             marker.write_text(f"{os.getpid()}\n")

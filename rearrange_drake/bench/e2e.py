@@ -22,11 +22,13 @@ How issue 19's figures are measured:
   runs (copies of one UR3 table of 3 objects, seed SCALING_SEED, at most SCALING_DURATION
   simulated s, a noise-free camera; copies, so that each worker gets the same work: tables of
   different seeds end at different times, and 4 runs of unequal length measure how they pack
-  onto 2 workers, not throughput), run on a fresh --scaling-engine with 2 workers and then with
-  1; throughput is runs
-  over the wall seconds from the first run submitted to the last result (the engine already
-  started, its workers not yet warm); scaling_2_workers is the 2-worker throughput over the
-  1-worker one. Its runs are under `batch.scaling`, not among the cases.
+  onto 2 workers, not throughput), run as four batches, each on a fresh --scaling-engine, with
+  2, 1, 1 and 2 workers (in that order, so that a machine whose speed drifts steadily weighs
+  on both alike); a batch's wall seconds run from its first run submitted to its last result
+  (its engine started, its workers ready: engines.py; their per-process caches not yet
+  filled); throughput is the runs over the wall seconds of the two batches of that many
+  workers together, and scaling_2_workers the 2-worker throughput over the 1-worker one. Its
+  runs are under `batch.scaling`, not among the cases.
 - runs_lost: runs asked for minus runs with figures in results.jsonl after every retry,
   over the cases, the calibration batches and the fault drill (a run that failed on every
   try is lost). The drill (batch/drill.py, on --scaling-engine; --no-drill leaves it out):
@@ -194,17 +196,20 @@ def run_case(spec) -> dict:
     return run_one(spec.to_dict())
 
 
+SCALING_ORDER = (2, 1, 1, 2)  # workers of each calibration batch, in turn
+
+
 def scaling(engine_name: str, address, runs_n: int, progress=None) -> dict:
-    """Throughput of `runs_n` identical short runs with 2 workers and with 1 on a fresh
-    engine each (see the module's docstring): {"scaling_2_workers", "engine", per batch its
-    wall seconds, throughput and runs}."""
+    """Throughput of `runs_n` identical short runs in batches of 2, 1, 1 and 2 workers on a
+    fresh engine each (see the module's docstring): {"scaling_2_workers", "engine", per
+    batch its wall seconds, throughput and runs}."""
     from rearrange_drake.batch.engines import make_engine
     from rearrange_drake.batch.runner import run_batch
     table = random_table("ur3", SCALING_SEED, SCALING_DURATION, SCALING_OBJECTS)
     tables = [("ur3", {**table, "name": f"scaling_{k}"}) for k in range(runs_n)]
     runs = build_runs(tables=tables, overrides=["camera.noise=none"])
-    batches, lost = {}, 0
-    for workers in (2, 1):  # 2 first: neither batch finds a warm worker of the other's
+    batches, lost = [], 0
+    for workers in SCALING_ORDER:  # each on a fresh engine: none finds a worker of another's
         # The machine's speed just before each batch: the ratio means little where it moved.
         reference = machine_reference()
         with tempfile.TemporaryDirectory() as tmp:
@@ -212,17 +217,23 @@ def scaling(engine_name: str, address, runs_n: int, progress=None) -> dict:
                                 progress=progress, label=f"bench e2e: scaling, {workers} "
                                                          f"worker{'s' if workers > 1 else ''}")
         lost += outcome.lost
-        batches[workers] = {"workers": workers, "reference_s_before": reference,
-                            "wall_s": round(outcome.wall_s, 2),
-                            "runs_per_hour": round(3600 * len(outcome.records)
-                                                   / outcome.wall_s, 2),
-                            "runs": [{k: r[k] for k in ("case", "sim_s", "wall_s", "worker")}
-                                     for r in outcome.records]}
-    one, two = batches[1]["runs_per_hour"], batches[2]["runs_per_hour"]
+        batches.append({"workers": workers, "reference_s_before": reference,
+                        "wall_s": round(outcome.wall_s, 2),
+                        "runs_per_hour": round(3600 * len(outcome.records) / outcome.wall_s, 2),
+                        "runs": [{k: r[k] for k in ("case", "sim_s", "wall_s", "worker")}
+                                 for r in outcome.records]})
+
+    def throughput(workers: int) -> float:  # runs per hour over that many workers' batches
+        mine = [b for b in batches if b["workers"] == workers]
+        wall = sum(b["wall_s"] for b in mine)
+        return 3600 * sum(len(b["runs"]) for b in mine) / wall if wall > 0 else 0.0
+
+    one, two = throughput(1), throughput(2)
     return {"engine": engine_name, "address": address, "runs": runs_n,
             "simulated_s_each": SCALING_DURATION, "lost": lost,
+            "runs_per_hour": {"1": round(one, 2), "2": round(two, 2)},
             "scaling_2_workers": two / one if one > 0 else math.nan,
-            "batches": [batches[2], batches[1]]}
+            "batches": batches}
 
 
 def run(args) -> dict:
