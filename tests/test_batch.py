@@ -199,9 +199,25 @@ def test_an_engine_starts_with_its_workers_ready():
         assert len(engine._workers) == 1
         worker = engine._workers[0]
         assert worker.ready and worker.process.is_alive() and worker.task is None
+        # One that dies while idle is not handed a run (it would come back lost for nothing).
+        worker.process.kill()
+        worker.process.join(10)
+        engine._drop_dead_idle()
+        assert not engine._workers
     finally:
         engine.shutdown()
-    assert not engine._workers
+
+
+def test_an_interrupted_start_leaves_no_worker_behind(tmp_path):
+    class InterruptedWhileStarting(LocalEngine):
+        def start(self, tasks=None):
+            super().start(tasks)
+            raise KeyboardInterrupt  # Ctrl-C while the workers warm up
+
+    engine = InterruptedWhileStarting(1)
+    with pytest.raises(KeyboardInterrupt):
+        run_batch(build_runs(tables=tiny_tables([0])), tmp_path, engine)
+    assert not engine._workers and not (tmp_path / RESULTS).exists()
 
 
 def test_a_ray_address_where_nothing_answers_is_one_clear_error():

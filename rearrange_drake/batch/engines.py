@@ -10,9 +10,10 @@ record)` or `Lost(task_id, why)` (the worker died: killed, out of memory, its no
   died (max_retries=LOST_WORKER_RETRIES); what it gives up on is reported lost.
 
 Both start with their workers ready: `start(tasks)` starts as many workers as the batch can
-use (jobs, or fewer for fewer runs) and returns once each has imported what a run needs
-(task.warm_up), or after WARM_UP_TIMEOUT_S; a batch's clock starts then, so its throughput
-is the workers' and not their start-up's (bench e2e's scaling_2_workers).
+use (jobs, or fewer for fewer runs; on Ray no more than the CPUs free then) and returns once
+each has imported what a run needs (task.warm_up), or after WARM_UP_TIMEOUT_S; a batch's
+clock starts then, so its throughput is the workers' and not their start-up's (bench e2e's
+scaling_2_workers). A worker started later, to replace a lost one, starts cold.
 
 Every wait is bounded: poll(timeout) returns after at most `timeout` seconds.
 """
@@ -34,6 +35,7 @@ LOST_WORKER_RETRIES = 3
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 STOP_GRACE_S = 10.0  # a worker told to stop is killed after this long
 WARM_UP_TIMEOUT_S = 120.0  # start waits this long at most for its workers to be ready
+WARM_UP_HOLD_S = 0.2  # a Ray warm-up task lasts this long at least (RayEngine._warm_up)
 READY = "ready"  # a local worker's first message: (READY, its id) once warm_up is done
 CONNECT_TIMEOUT_S = 5.0  # a Ray address that does not answer a TCP connect in this long is bad
 
@@ -60,9 +62,13 @@ def default_jobs() -> int:
 def _worker_main(conn) -> None:
     """A local worker: runs tasks from conn until told to stop (None) or conn closes."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the batch's to handle
-    from rearrange_drake.batch.task import execute, warm_up
+    from rearrange_drake.batch.task import execute, warm_up, worker_id
     try:
-        conn.send((READY, warm_up()))
+        worker = warm_up()
+    except Exception:  # noqa: BLE001 - each run raises it again, recorded with its traceback
+        worker = worker_id()
+    try:
+        conn.send((READY, worker))
     except (BrokenPipeError, OSError):
         return
     while True:
@@ -129,23 +135,30 @@ class LocalEngine:
 
     def start(self, tasks: int | None = None) -> None:
         """Starts min(jobs, tasks) workers and waits until each is ready (module docstring);
-        a worker lost later is replaced by the next submit."""
+        one not ready by WARM_UP_TIMEOUT_S gets its first run all the same (it runs once the
+        worker is), and one that died meanwhile is replaced by the next submit."""
         n = self.jobs if tasks is None else max(0, min(self.jobs, tasks))
         while len(self._workers) < n:
             self._workers.append(_Worker(self._context))
         deadline = time.monotonic() + WARM_UP_TIMEOUT_S
         for w in self._workers:
-            while not (w.ready or w.closed) and w.process.is_alive():
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    return  # not ready yet: its first run waits for it
-                try:
-                    if w.conn.poll(min(left, 1.0)) and w.receive() is not None:
-                        raise RuntimeError("a result from a worker given no task")  # a bug
-                except (EOFError, OSError):
-                    break
+            while not (w.ready or w.closed) and w.process.is_alive() \
+                    and time.monotonic() < deadline:
+                if w.conn.poll(min(deadline - time.monotonic(), 1.0)) and \
+                        w.receive() is not None:
+                    raise RuntimeError("a result from a worker given no task")  # a bug
+        self._drop_dead_idle()
+
+    def _drop_dead_idle(self) -> None:
+        """Forgets the workers with no task that have died (during their warm-up, or killed
+        while idle): a run handed to one would come back lost for nothing."""
+        for w in [w for w in self._workers if w.task is None
+                  and (w.closed or not w.process.is_alive())]:
+            w.kill()
+            self._workers.remove(w)
 
     def submit(self, task_id: int, spec: dict, running_dir: str | None) -> None:
+        self._drop_dead_idle()
         worker = next((w for w in self._workers if w.task is None), None)
         if worker is None:
             if len(self._workers) >= self.jobs:
@@ -280,17 +293,22 @@ class RayEngine:
             self.jobs = max(1, int(ray.cluster_resources().get("CPU", 1)))
         from rearrange_drake.batch.task import execute
         self._remote = ray.remote(num_cpus=1, max_retries=LOST_WORKER_RETRIES)(execute)
-        self.warmed = self._warm_up(self.jobs if tasks is None else max(0, min(self.jobs, tasks)))
+        n = self.jobs if tasks is None else max(0, min(self.jobs, tasks))
+        # Only as many as there are CPUs free now: on a busy cluster a warm-up waiting for one
+        # would hold the batch back while free workers could run.
+        self.warmed = self._warm_up(min(n, int(ray.available_resources().get("CPU", 0))))
 
     def _warm_up(self, n: int) -> list[str]:
-        """task.warm_up as n tasks of one CPU each, at once: n workers ready to run (a
-        local instance's own daemons also finish starting meanwhile). Returns the ids of
-        the workers that warmed up within WARM_UP_TIMEOUT_S; one that did not, or was lost,
-        is left to the batch's runs."""
+        """task.warm_up as n tasks of one CPU each, at once, each lasting WARM_UP_HOLD_S at
+        least (so that they take n workers: a warm worker's returns at once, and Ray could
+        hand the next to the same worker): n workers ready to run, and a local instance's
+        own daemons given that time to finish starting. Returns the ids of the workers that
+        warmed up within WARM_UP_TIMEOUT_S; one that did not, or was lost, is left to the
+        batch's runs (a worker Ray starts later, to replace a lost one, starts cold)."""
         ray = self._ray
         from rearrange_drake.batch.task import warm_up
         remote = ray.remote(num_cpus=1, max_retries=0)(warm_up)
-        refs = [remote.remote() for _ in range(n)]
+        refs = [remote.remote(WARM_UP_HOLD_S) for _ in range(n)]
         ready, pending = ray.wait(refs, num_returns=len(refs), timeout=WARM_UP_TIMEOUT_S) \
             if refs else ([], [])
         for ref in pending:

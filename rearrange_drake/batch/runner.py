@@ -92,8 +92,13 @@ def run_batch(runs, out, engine, retries: int = 1, run_timeout: float = 0.0,
     queue = collections.deque(r for r in runs if r.key not in finished)
     errors, lost = collections.Counter(), collections.Counter()
     if queue:
-        # Before anything is written (a missing Ray, a bad address); the workers ready.
-        engine.start(len(queue))
+        # Before anything is written (a missing Ray, a bad address); the workers ready. An
+        # interrupted or failed start leaves no worker or local Ray behind.
+        try:
+            engine.start(len(queue))
+        except BaseException:
+            engine.shutdown()
+            raise
     results = ResultsFile(out)
     try:
         results.open()

@@ -72,13 +72,15 @@ def worker_id() -> str:
     return f"{socket.gethostname()}:{os.getpid()}"
 
 
-def warm_up() -> str:
+def warm_up(hold_s: float = 0.0) -> str:
     """Imports what every run needs (the simulation and the scenario reader: about 1 s of a
-    worker's first run otherwise); every engine calls it in each worker as it starts, so
-    that `start` returns with its workers ready to run (test_batch:
-    test_an_engine_starts_with_its_workers_ready). Returns the worker's id."""
+    worker's first run otherwise) and returns the worker's id, no sooner than hold_s after it
+    began. The engines' start runs it in the workers they start, so that it returns with
+    them ready to run (engines.py; test_batch: test_an_engine_starts_with_its_workers_ready)."""
+    began = time.monotonic()
     import rearrange_drake.run  # noqa: F401
     import rearrange_drake.scenario  # noqa: F401
+    time.sleep(max(0.0, hold_s - (time.monotonic() - began)))
     return worker_id()
 
 
