@@ -18,7 +18,7 @@ How issue 19's figures are measured:
   core with --jobs equal to the cores.
 - robot_s_per_object_median: per run the moves' simulated seconds (t_end - t_start of each,
   summed over the arms) over the distinct objects moved; the median over runs that moved one.
-- scaling_2_workers: a calibration batch apart from the cases: --scaling-runs identical short
+- scaling_2_workers: calibration batches apart from the cases, of --scaling-runs identical short
   runs (copies of one UR3 table of 3 objects, seed SCALING_SEED, at most SCALING_DURATION
   simulated s, a noise-free camera; copies, so that each worker gets the same work: tables of
   different seeds end at different times, and 4 runs of unequal length measure how they pack
