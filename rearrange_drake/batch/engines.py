@@ -147,7 +147,6 @@ class LocalEngine:
                 if w.conn.poll(min(deadline - time.monotonic(), 1.0)) and \
                         w.receive() is not None:
                     raise RuntimeError("a result from a worker given no task")  # a bug
-        self._drop_dead_idle()
 
     def _drop_dead_idle(self) -> None:
         """Forgets the workers with no task that have died (during their warm-up, or killed
