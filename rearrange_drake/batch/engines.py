@@ -15,6 +15,10 @@ each has imported what a run needs (task.warm_up), or after WARM_UP_TIMEOUT_S; a
 clock starts then, so its throughput is the workers' and not their start-up's (bench e2e's
 scaling_2_workers). A worker started later, to replace a lost one, starts cold.
 
+Both start their workers with jemalloc preloaded where the machine has it (batch.allocator:
+a run's figures are the same, its plant steps faster); Ray only on the local instance it
+starts itself.
+
 Every wait is bounded: poll(timeout) returns after at most `timeout` seconds.
 """
 
@@ -24,6 +28,7 @@ import signal
 import socket
 import time
 
+from rearrange_drake.batch.allocator import Allocator, worker_allocator
 from rearrange_drake.batch.runs import BatchError
 
 # Retries of a run whose worker was lost, on top of --retries (which count exceptions): the
@@ -83,11 +88,12 @@ def _worker_main(conn) -> None:
 
 
 class _Worker:
-    def __init__(self, context):
+    def __init__(self, context, allocator: Allocator):
         import multiprocessing as mp
         self.conn, child = mp.Pipe()
-        saved = {k: os.environ.get(k) for k in THREAD_ENV}
-        os.environ.update(THREAD_ENV)  # spawn copies this process's environment
+        env = {**THREAD_ENV, **allocator.env()}
+        saved = {k: os.environ.get(k) for k in env}
+        os.environ.update(env)  # spawn copies this process's environment
         try:
             self.process = context.Process(target=_worker_main, args=(child,), daemon=True)
             self.process.start()
@@ -132,6 +138,7 @@ class LocalEngine:
         self._context = mp.get_context("spawn")
         self._workers: list[_Worker] = []
         self.address = None
+        self.allocator = worker_allocator()  # what its workers preload (batch.allocator)
 
     def start(self, tasks: int | None = None) -> None:
         """Starts min(jobs, tasks) workers and waits until each is ready (module docstring);
@@ -139,7 +146,7 @@ class LocalEngine:
         worker is), and one that died meanwhile is replaced by the next submit."""
         n = self.jobs if tasks is None else max(0, min(self.jobs, tasks))
         while len(self._workers) < n:
-            self._workers.append(_Worker(self._context))
+            self._workers.append(_Worker(self._context, self.allocator))
         deadline = time.monotonic() + WARM_UP_TIMEOUT_S
         for w in self._workers:
             while not (w.ready or w.closed) and w.process.is_alive() \
@@ -162,7 +169,7 @@ class LocalEngine:
         if worker is None:
             if len(self._workers) >= self.jobs:
                 raise RuntimeError("more tasks submitted than jobs")  # the batch's own bug
-            worker = _Worker(self._context)
+            worker = _Worker(self._context, self.allocator)
             self._workers.append(worker)
         worker.task = task_id
         try:
@@ -253,6 +260,10 @@ class RayEngine:
         self._started_ray = False
         self._ray = None
         self.warmed: list[str] = []  # ids of the workers start made ready
+        # What its workers preload: on the local instance it starts, the allocator's (set in
+        # the job's runtime_env); a cluster's workers keep the environment it gives them.
+        self.allocator = worker_allocator() if self.address is None else \
+            Allocator("the cluster's own")
 
     def start(self, tasks: int | None = None) -> None:
         require_ray()
@@ -261,7 +272,8 @@ class RayEngine:
         options = dict(include_dashboard=False, log_to_driver=False,
                        configure_logging=False)
         if ray.is_initialized():
-            pass  # the caller's own connection (a test, a notebook): used as it is
+            # the caller's own connection (a test, a notebook): used as it is
+            self.allocator = Allocator("the cluster's own")
         elif self.address is None:
             from ray._private import ray_constants
             saved = ray_constants.ENABLE_RAY_CLUSTER
@@ -270,7 +282,9 @@ class RayEngine:
             ray_constants.ENABLE_RAY_CLUSTER = False
             os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # nothing leaves the machine
             try:
-                ray.init(num_cpus=self.jobs or default_jobs(), **options)
+                env = self.allocator.env()
+                ray.init(num_cpus=self.jobs or default_jobs(),
+                         **({"runtime_env": {"env_vars": env}} if env else {}), **options)
             finally:
                 ray_constants.ENABLE_RAY_CLUSTER = saved
             self._started_ray = True

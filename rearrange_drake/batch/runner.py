@@ -43,9 +43,11 @@ class BatchOutcome:
     jobs: int
     address: str | None
     attempts: dict  # key -> (errors, lost workers) of this invocation
+    allocator: str = "system"  # what the workers ran with (batch.allocator)
 
     def info(self) -> dict:
         return {"engine": self.engine, "jobs": self.jobs, "address": self.address,
+                "allocator": self.allocator,
                 "runs_asked": self.asked, "runs_ok": len(self.records),
                 "runs_failed": len(self.failed), "runs_skipped_on_resume": self.skipped,
                 "wall_s": round(self.wall_s, 2)}
@@ -180,7 +182,8 @@ def outcome(out: Path, runs, skipped: int, wall: float, engine, errors, lost) ->
                         asked=len(keys), lost=len(keys) - len(mine), skipped=skipped,
                         wall_s=wall, engine=engine.name, jobs=engine.jobs,
                         address=engine.address,
-                        attempts={k: (errors[k], lost[k]) for k in set(errors) | set(lost)})
+                        attempts={k: (errors[k], lost[k]) for k in set(errors) | set(lost)},
+                        allocator=engine.allocator.name)
 
 
 def _say(progress, line: str) -> None:
