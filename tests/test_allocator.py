@@ -9,6 +9,7 @@ from rearrange_drake.batch.allocator import ENV, SYSTEM, worker_allocator
 from rearrange_drake.batch.engines import LocalEngine
 from rearrange_drake.batch.runner import run_batch
 from rearrange_drake.batch.runs import BatchError, build_runs
+from rearrange_drake.batch.summary import report
 
 from test_batch import same_figures, tiny_tables
 
@@ -77,5 +78,7 @@ def test_the_allocator_changes_no_figure_of_a_run(clean_env, tmp_path):
     preloaded = run_batch(runs, tmp_path / "preloaded", LocalEngine(1), run_timeout=240)
     assert system.info()["allocator"] == SYSTEM
     assert preloaded.info()["allocator"] == chosen.name
+    assert f"workers' allocator: {chosen.name}" in report({"cases": [],
+                                                           "batch": preloaded.info()})
     assert len(system.records) == len(preloaded.records) == 1
     assert same_figures(system.records[0], preloaded.records[0]) == {}

@@ -138,6 +138,9 @@ def report(res: dict) -> str:
     if machine:  # bench e2e: the machine's speed, to read the wall times against
         lines.append(f"machine reference {machine['reference_s_before']:.3f} s before, "
                      f"{machine['reference_s_after']:.3f} s after ({machine['reference']})")
+    allocator = (res.get("batch") or {}).get("allocator")
+    if allocator:  # the wall times depend on it too (batch/allocator.py)
+        lines.append(f"workers' allocator: {allocator}")
     combos = (res.get("batch") or {}).get("grid", [])
     if combos:  # a parameter study: the headline figures per grid combination
         keys = ("runs", "within_tolerance_share", "position_error_cm_mean",
