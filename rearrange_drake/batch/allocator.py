@@ -36,6 +36,11 @@ class Allocator:
         return {"LD_PRELOAD": self.preload} if self.preload else {}
 
 
+# What a Ray cluster's workers run with: whatever environment the cluster gives them (a
+# library path here may not exist on its nodes).
+CLUSTERS_OWN = Allocator("the cluster's own")
+
+
 def worker_allocator() -> Allocator:
     """The allocator workers start with (module docstring); BatchError for a
     $REARRANGE_DRAKE_ALLOCATOR that names no file."""

@@ -28,7 +28,7 @@ import signal
 import socket
 import time
 
-from rearrange_drake.batch.allocator import Allocator, worker_allocator
+from rearrange_drake.batch.allocator import CLUSTERS_OWN, Allocator, worker_allocator
 from rearrange_drake.batch.runs import BatchError
 
 # Retries of a run whose worker was lost, on top of --retries (which count exceptions): the
@@ -262,8 +262,7 @@ class RayEngine:
         self.warmed: list[str] = []  # ids of the workers start made ready
         # What its workers preload: on the local instance it starts, the allocator's (set in
         # the job's runtime_env); a cluster's workers keep the environment it gives them.
-        self.allocator = worker_allocator() if self.address is None else \
-            Allocator("the cluster's own")
+        self.allocator = worker_allocator() if self.address is None else CLUSTERS_OWN
 
     def start(self, tasks: int | None = None) -> None:
         require_ray()
@@ -273,7 +272,7 @@ class RayEngine:
                        configure_logging=False)
         if ray.is_initialized():
             # the caller's own connection (a test, a notebook): used as it is
-            self.allocator = Allocator("the cluster's own")
+            self.allocator = CLUSTERS_OWN
         elif self.address is None:
             from ray._private import ray_constants
             saved = ray_constants.ENABLE_RAY_CLUSTER
